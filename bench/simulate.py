@@ -2,10 +2,11 @@
 
 Writes bench/results/simulate.json with
 - dataset_700_s: wall time of `generate_dataset(Intersection(), episodes=700)` (53,200
-  receding-horizon steps, chunks of 100 episodes in lockstep), including compilation;
+  receding-horizon steps, the default chunks: 2 x 350 episodes in lockstep), including
+  compilation;
 - episode_steps_per_s: 53,200 / dataset_700_s;
-- compile_s: the part of it spent compiling (the first chunk's first step);
-- solve_failures / rescued: steps whose solve failed after the robust retry / was rescued.
+- solve_failures: steps whose solve failed (the fallback was applied), and the episodes
+  they fell in; the smallest distance between the cars over all episodes.
 
 Usage: python bench/simulate.py [--episodes N]
 """
@@ -36,7 +37,7 @@ RESULTS = Path(__file__).parent / "results"
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--episodes", type=int, default=700)
-    parser.add_argument("--chunk", type=int, default=100)
+    parser.add_argument("--chunk", type=int, default=None, help="default: balanced, <= 400")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
     from solver import cpu_name
@@ -67,7 +68,7 @@ def main() -> int:
                 "python": platform.python_version(),
             },
             "episodes": args.episodes,
-            "chunk": args.chunk,
+            "chunk": data.manifest["chunk"],
             "simulation_steps": steps,
             "dataset_700_s" if args.episodes == 700 else f"dataset_{args.episodes}_s": wall,
             "episode_steps_per_s": steps / wall,

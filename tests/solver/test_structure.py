@@ -24,7 +24,14 @@ def dense_matrix(jac, alpha, beta, own):
 
 @pytest.mark.parametrize("dtype,tol", [(np.float64, 1e-10), (np.float32, 2e-4)])
 @pytest.mark.parametrize("g_scale", [1e-4, 1e-2, 1.0, 1e3])
-def test_condensed_solve_matches_dense(dtype, tol, g_scale):
+@pytest.mark.parametrize(
+    "primal_owner,dual_owner",
+    [
+        (PRIMAL_OWNER, DUAL_OWNER),
+        ((1, 0, 1, 0, 0, 1), (-1, 1, 0, 1, 0)),  # interleaved players, shared row first
+    ],
+)
+def test_condensed_solve_matches_dense(dtype, tol, g_scale, primal_owner, dual_owner):
     rng = np.random.default_rng(0)
     a = rng.normal(size=(NX, NX))
     jxx = a @ a.T + NX * np.eye(NX)  # well posed primal block
@@ -33,7 +40,7 @@ def test_condensed_solve_matches_dense(dtype, tol, g_scale):
     # Implicit-function masks: x rows free but one fixed; multipliers 0,1,4 active, 2,3 not.
     alpha = np.array([0, 0, 1, 0, 0, 0, 0, 0, 1, 1, 0], dtype=float)
     beta = 1.0 - alpha
-    structure = KKTStructure(PRIMAL_OWNER, DUAL_OWNER)
+    structure = KKTStructure(primal_owner, dual_owner)
     op = structure.operator(jac, jnp.asarray(alpha, dtype), jnp.asarray(beta, dtype))
     dense = dense_matrix(jac, alpha, beta, structure.own).astype(np.float64)
     b = rng.normal(size=NX + M)

@@ -12,7 +12,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=700)
     parser.add_argument("--out", required=True, help="dataset folder (created; resumed if present)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--chunk", type=int, default=100, help="episodes per shard (default 100)")
+    parser.add_argument(
+        "--chunk",
+        type=int,
+        default=None,
+        help="episodes per shard, simulated in lockstep (default: balanced, at most 400)",
+    )
     parser.add_argument(
         "--noise", type=float, default=0.0, help="std of Gaussian observation noise (default 0)"
     )

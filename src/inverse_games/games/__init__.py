@@ -3,6 +3,7 @@
 from ._dynamics import AbstractDynamics, Bicycle, DoubleIntegrator, FunctionDynamics, Unicycle
 from ._gnep import GNEP, GNEPSolution, solve_gnep, solve_gnep_batch
 from ._helpers import halfspace, smooth_max
+from ._stagewise import StagewiseStructure
 from ._trajectory_game import (
     GameSolution,
     Player,
@@ -22,6 +23,7 @@ __all__ = [
     "GNEPSolution",
     "GameSolution",
     "Player",
+    "StagewiseStructure",
     "Trajectory",
     "TrajectoryGame",
     "Unicycle",

@@ -26,6 +26,7 @@ from jaxtyping import Array, Float, PyTree
 from ..solver import AbstractStructure, MCPSolution, SemismoothNewton
 from ._dynamics import AbstractDynamics
 from ._gnep import GNEP, solve_gnep, solve_gnep_batch
+from ._stagewise import StagewiseStructure
 
 
 class Trajectory(eqx.Module):
@@ -242,11 +243,13 @@ class TrajectoryGame(eqx.Module):
         return tuple(b for b, _ in self._stage_blocks(dtype, params))
 
     # ---- the Nash problem ---------------------------------------------------------------
-    def gnep(self, params: PyTree, dtype=None) -> GNEP:
+    def gnep(self, params: PyTree, dtype=None, *, stagewise: bool = True) -> GNEP:
         """The game as a `GNEP` whose `args` are `(initial_state, params)`.
 
         `params` here only fixes shapes for the constraint layout; the solve uses the
-        `params` passed in `args`.
+        `params` passed in `args`. `stagewise=True` (default) linearises the KKT
+        conditions stage by stage (`StagewiseStructure`, about 3 times faster than the
+        generic Hessian-vector products of `stagewise=False`, same numbers).
         """
         dtype = jnp.result_type(float) if dtype is None else dtype
         blocks = self._stage_blocks(dtype, params)
@@ -269,12 +272,24 @@ class TrajectoryGame(eqx.Module):
             highs.append(np.tile(hi, self.horizon))
         fns = tuple(fn for _, fn in blocks)
         sizes = tuple(self.horizon * d for d in self.control_dims)
+        primal_owner = tuple(int(p) for p in np.repeat(np.arange(self.n_players), sizes))
+        structure = None
+        if stagewise:
+            structure = StagewiseStructure(
+                primal_owner=primal_owner,
+                dual_owner=tuple(owner),
+                game=self,
+                fns=fns,
+                block_owner=tuple(b.owner for b, _ in blocks),
+                block_width=tuple(b.width for b, _ in blocks),
+            )
         return GNEP(
             sizes=sizes,
             fn=_Evaluate(self, fns),
             constraint_owner=tuple(owner),
             lower=jnp.asarray(np.concatenate(lows), dtype=dtype),
             upper=jnp.asarray(np.concatenate(highs), dtype=dtype),
+            kkt_structure=structure,
         )
 
     def solve(

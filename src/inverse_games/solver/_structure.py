@@ -277,13 +277,42 @@ class KKTStructure(AbstractStructure):
         alpha_hat = jnp.maximum(al, eps * row_scale + eps**4)
         weight = bl / alpha_hat
         g_own = jac.g * own
-        # Condensed matrix diag(a_x) + diag(b_x) (J_xx + (G*own)^T diag(w) G).
-        core = jac.jxx + g_own.T @ (weight[:, None] * jac.g)
+        # Condensed matrix diag(a_x) + diag(b_x) (J_xx + (G*own)^T diag(w) G), player by
+        # player: player i's rows only see the rows of G that i owns or shares, so the
+        # product costs sum_i n_i m_i n instead of n m n (half, for two players).
+        core = jac.jxx + self._eliminated(jac.g, weight[:, None] * jac.g)
         mat = jnp.diag(alpha[:nx]) + beta[:nx, None] * core
         return _KKTOperator(alpha, beta, jac.jxx, jac.g, g_own, alpha_hat, jsl.lu_factor(mat))
+
+    def _eliminated(self, g: Array, wg: Array) -> Array:
+        """`(G * own)^T (W G)` computed one player's rows at a time."""
+        primal = np.asarray(self.primal_owner)
+        dual = np.asarray(self.dual_owner, dtype=int)
+        players = list(dict.fromkeys(self.primal_owner))
+        order, parts = [], []
+        for i in players:
+            cols = np.nonzero(primal == i)[0]
+            rows = np.nonzero((dual == i) | (dual == -1))[0]
+            order.append(cols)
+            if rows.size == 0:
+                parts.append(jnp.zeros((cols.size, g.shape[1]), g.dtype))
+                continue
+            parts.append(_take(_take(g, rows, 0), cols, 1).T @ _take(wg, rows, 0))
+        out = jnp.concatenate(parts, axis=0)
+        order = np.concatenate(order)
+        if np.array_equal(order, np.arange(order.size)):
+            return out
+        return out[np.argsort(order)]
 
     def newton_direction(self, jac, alpha, beta, phi):
         op = self.operator(jac, alpha, beta)
         grad = op.rmatvec(phi)
         d = op.refined_solve(-phi, steps=1)
         return d, grad
+
+
+def _take(a: Array, idx: np.ndarray, axis: int) -> Array:
+    """`a` indexed by the static `idx` along `axis`; a slice when `idx` is a range."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return jax.lax.slice_in_dim(a, int(idx[0]), int(idx[0]) + idx.size, axis=axis)
+    return jnp.take(a, jnp.asarray(idx), axis=axis)
