@@ -130,7 +130,7 @@ def simulate(
             (a retry from scratch is not tried: it can jump to another equilibrium, seen
             to put the cars on a collision course). Off by default: it rescued about one
             failure in ten at several times the cost of a solve.
-        solver: options of the warm-started solves after the first step (default:
+        solver: options of every step's solve, the first (cold) one included (default:
             `SemismoothNewton(max_iterations=WARM_MAX_ITERATIONS)`; converged warm solves
             take 3 iterations at the median and 20 at the 99th percentile, and a batched
             step waits for its slowest member, so a hopeless solve is cut short and
@@ -154,7 +154,21 @@ def simulate(
     nu0 = game.control_dims[0]
 
     warm_solver = SemismoothNewton(max_iterations=WARM_MAX_ITERATIONS) if solver is None else solver
-    first = solve_games(game, x, params, slots=slots)
+    # The first (cold) solve uses the same options as the warm ones: one compilation
+    # instead of two (compiling dominated short runs), and episode starts are easy
+    # (median 10 iterations, well inside the warm cap).
+    one = jax.tree_util.tree_map(lambda a: a[0], params)
+    n_z = game.n_controls + sum(
+        game.horizon * b.width for b in game.constraint_layout(x.dtype, one)
+    )
+    first = solve_games(
+        game,
+        x,
+        params,
+        warm_starts=jnp.zeros((n_ep, n_z), x.dtype),
+        slots=slots,
+        solver=warm_solver,
+    )
     layout = first.layout
     shift = _Shift(game.horizon, game.control_dims, layout)
     fallback = _Fallback(

@@ -290,7 +290,8 @@ def solve_mcp_batch(
     for the next problem, so the cost follows the mean iteration count. `slots=None` uses
     `min(B, 32)`: on a 2-core CPU wider batches do not run faster per member and make the
     last, slowest members cost more (measured 95 games/s with 16-32 slots, 29 with 128,
-    22 for a plain vmap, intersection game, in one run); on a GPU use many more.
+    22 for a plain vmap, intersection game, in one run); on a GPU use many more. The last
+    few running members finish in a loop of `slots // 8` slots (see `iterate_queue`).
     Differentiable like `solve_mcp` (per-member implicit tangents).
 
     Structural misuse and invalid shared bounds raise; bad values in members (NaN/inf)
