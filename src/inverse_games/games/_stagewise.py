@@ -19,9 +19,12 @@ conditions need (Gauss-Newton part plus the second-order term of the dynamics),
     w^i_t = d l_{i,t} / d x^i_{t+1},
 
 where the second term only touches the block `(u^i, u^i)` because other players'
-dynamics do not depend on `u^i`. Only `12 x 12` stage Hessians (intersection), one
-rollout Jacobian per player and a few batched matrix products remain: the same numbers as
-the generic linearisation (tested to rounding), about 6 times faster on a CPU.
+dynamics do not depend on `u^i`. It is computed with the costates of player `i`'s own
+dynamics, `p_t = w_t + A_t^T p_{t+1}`, as
+`sum_t [S_t; E_t]^T hess_{(x,u)}(p_{t+1} . f)(x_t, u_t) [S_t; E_t]`. Only `12 x 12`
+stage Hessians (intersection), the sensitivities `S_{t+1} = A_t S_t + B_t E_t` and a few
+batched matrix products remain: the same numbers as the generic linearisation (tested to
+rounding), about 3 times faster on a 2-core CPU (140 vs 384 us per game in a batch of 32).
 """
 
 from __future__ import annotations
@@ -39,8 +42,11 @@ class StagewiseStructure(KKTStructure):
     """`KKTStructure` of a `TrajectoryGame` that linearises stage by stage (see module).
 
     Built by `TrajectoryGame.gnep`; the solver and implicit differentiation use it like
-    any other `KKTStructure`. `blocks` are the constraint groups `(owner, fn)` in the
-    game's constraint layout.
+    any other `KKTStructure`. `fns`, `block_owner` and `block_width` describe the
+    constraint groups in the game's constraint layout (multipliers `(T, width)` each).
+    Requires what `TrajectoryGame` guarantees: costs and constraints are sums of stage
+    terms of `(states_{t+1}, controls_t)`, and each player's dynamics see only its own
+    state and controls.
     """
 
     game: eqx.Module  # TrajectoryGame (typed loosely: the game module imports this one)
