@@ -2,8 +2,8 @@
 
 Writes bench/results/simulate.json with
 - dataset_700_s: wall time of `generate_dataset(Intersection(), episodes=700)` (53,200
-  receding-horizon steps, the default chunks: 2 x 350 episodes in lockstep), including
-  compilation;
+  receding-horizon steps, the default chunks: 2 x 350 episodes in lockstep, one process
+  per CPU), including compilation;
 - episode_steps_per_s: 53,200 / dataset_700_s;
 - solve_failures: steps whose solve failed (the fallback was applied), and the episodes
   they fell in; the smallest distance between the cars over all episodes.
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shutil
 import sys
@@ -38,6 +39,7 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--episodes", type=int, default=700)
     parser.add_argument("--chunk", type=int, default=None, help="default: balanced, <= 400")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
     from solver import cpu_name
@@ -53,6 +55,7 @@ def main() -> int:
             chunk=args.chunk,
             seed=0,
             progress=False,
+            workers=args.workers,
         )
         wall = time.perf_counter() - t0
         data = load_dataset(folder / "data")
@@ -69,6 +72,7 @@ def main() -> int:
             },
             "episodes": args.episodes,
             "chunk": data.manifest["chunk"],
+            "workers": args.workers,
             "simulation_steps": steps,
             "dataset_700_s" if args.episodes == 700 else f"dataset_{args.episodes}_s": wall,
             "episode_steps_per_s": steps / wall,

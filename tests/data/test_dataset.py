@@ -180,6 +180,11 @@ def test_same_seed_gives_identical_files_other_seed_other_data(reference, tmp_pa
     assert not np.array_equal(other["states"], ref["states"])
 
 
+def test_worker_processes_write_the_same_files(reference, tmp_path):
+    # three chunks over two spawned processes: the same shards and manifest, bit for bit
+    assert contents(make(tmp_path / "parallel", workers=2)) == contents(reference)
+
+
 def test_episodes_do_not_depend_on_the_episode_count(reference, tmp_path):
     # 5 episodes: the last shard holds 1 episode (simulated padded to the chunk of 2).
     five = load_dataset(make(tmp_path / "five", episodes=5, val_fraction=0.2))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from ..scenarios import SCENARIOS
 
@@ -22,6 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--noise", type=float, default=0.0, help="std of Gaussian observation noise (default 0)"
     )
     parser.add_argument("--val-fraction", type=float, default=0.2)
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="chunks simulated at once, one process each (default: one per CPU)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -41,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         observation_noise=args.noise,
         val_fraction=args.val_fraction,
         progress=not args.quiet,
+        workers=args.workers,
     )
     summary = load_dataset(out).summary()
     print(", ".join(f"{k}={v}" for k, v in summary.items()))

@@ -132,6 +132,7 @@ def generate_dataset(
     stride: int = 1,
     steps: int | None = None,
     progress: bool = True,
+    workers: int = 1,
 ) -> Path:
     """Simulate `episodes` ground-truth episodes and write a dataset folder.
 
@@ -153,11 +154,18 @@ def generate_dataset(
         window, stride: window length (default the game horizon) and offset.
         steps: steps per episode (default `scenario.episode_steps`).
         progress: show a progress bar with an ETA.
+        workers: chunks simulated at once, each in its own process (started with
+            `spawn`; the scenario is sent to it, so it must be picklable). One XLA:CPU
+            process keeps about 1.4 of 2 cores busy on these small batched solves; two
+            processes of 175 episodes each ran 350 episodes in 58 s where one process took
+            75 s. The files do not depend on it. `inverse-games generate` uses one per CPU.
     """
     if chunk is None:
         chunk = -(-episodes // -(-episodes // MAX_CHUNK)) if episodes > 0 else 1
     if episodes < 1 or chunk < 1:
         raise ValueError(f"episodes and chunk must be >= 1, got {episodes}, {chunk}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     if not 0 <= val_fraction < 1:
         raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction}")
     if not observation_noise >= 0:
@@ -210,22 +218,18 @@ def generate_dataset(
     todo = [c for c in chunks if shard_name(c[0]) not in done]
     bar = _progress_bar(len(todo) * steps, progress, f"{scenario.name}: {episodes} episodes")
     t0 = time.perf_counter()
-    for index, start, stop in todo:
-        arrays = simulate_chunk(
-            scenario, settings, start, stop, progress=(lambda *_: bar.update(1)) if bar else None
-        )
-        digest = write_shard(out / shard_name(index), arrays)
-        manifest["shards"].append(
-            {
-                "file": shard_name(index),
-                "episodes": [start, stop],
-                "windows": int(len(arrays["observations"])),
-                "sha256": digest,
-                "solve_failures": int(arrays["failures"].sum()),
-            }
-        )
+
+    def record(entry):
+        manifest["shards"].append(entry)
         manifest["shards"].sort(key=lambda s: s["episodes"][0])
         write_manifest(out, manifest)
+
+    if workers > 1 and len(todo) > 1:
+        _generate_parallel(scenario, settings, out, todo, min(workers, len(todo)), bar, record)
+    else:
+        for index, start, stop in todo:
+            step = (lambda *_: bar.update(1)) if bar else None
+            record(_simulate_shard(scenario, settings, out, index, start, stop, step))
     if bar:
         bar.close()
     manifest["complete"] = True
@@ -233,6 +237,63 @@ def generate_dataset(
     if progress and todo:
         print(f"{out}: {episodes} episodes in {time.perf_counter() - t0:.1f} s")
     return out
+
+
+def _simulate_shard(scenario, settings, out: Path, index, start, stop, progress) -> dict:
+    """Simulate one chunk, write its shard atomically, return its manifest entry."""
+    arrays = simulate_chunk(scenario, settings, start, stop, progress=progress)
+    digest = write_shard(out / shard_name(index), arrays)
+    return {
+        "file": shard_name(index),
+        "episodes": [start, stop],
+        "windows": int(len(arrays["observations"])),
+        "sha256": digest,
+        "solve_failures": int(arrays["failures"].sum()),
+    }
+
+
+def _worker_init(x64: bool) -> None:
+    # A spawned process starts with JAX's defaults; use the parent's precision.
+    jax.config.update("jax_enable_x64", x64)
+
+
+def _worker(scenario, settings, out, index, start, stop, queue) -> dict:
+    return _simulate_shard(scenario, settings, out, index, start, stop, lambda *_: queue.put(1))
+
+
+def _generate_parallel(scenario, settings, out, todo, workers, bar, record) -> None:
+    """Chunks in `workers` processes; the manifest is written here as shards finish, so
+    an interruption keeps every finished shard (a shard whose entry was not recorded yet
+    is simulated again on resume)."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # fork is unsafe once JAX has started its threads
+    with ctx.Manager() as manager:
+        queue = manager.Queue()
+        pool = cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_worker_init,
+            initargs=(bool(jax.config.jax_enable_x64),),
+        )
+        try:
+            pending = {
+                pool.submit(_worker, scenario, settings, out, index, start, stop, queue)
+                for index, start, stop in todo
+            }
+            while pending:
+                finished, pending = cf.wait(pending, timeout=0.25)
+                ticks = 0
+                while not queue.empty():
+                    queue.get()
+                    ticks += 1
+                if bar and ticks:
+                    bar.update(ticks)
+                for future in finished:
+                    record(future.result())
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _progress_bar(total: int, enabled: bool, desc: str):
