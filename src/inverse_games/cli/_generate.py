@@ -26,8 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--workers",
         type=int,
-        default=os.cpu_count() or 1,
-        help="chunks simulated at once, one process each (default: one per CPU)",
+        default=None,
+        help="chunks simulated at once, one process each (default: one per CPU on a CPU "
+        "backend; 1 on an accelerator, where processes would compete for its memory)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -39,6 +40,9 @@ def run(args: argparse.Namespace) -> int:
     from ..data import generate_dataset, load_dataset
 
     scenario = SCENARIOS[args.scenario]()
+    workers = args.workers
+    if workers is None:
+        workers = (os.cpu_count() or 1) if jax.default_backend() == "cpu" else 1
     out = generate_dataset(
         scenario,
         args.out,
@@ -48,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         observation_noise=args.noise,
         val_fraction=args.val_fraction,
         progress=not args.quiet,
-        workers=args.workers,
+        workers=workers,
     )
     summary = load_dataset(out).summary()
     print(", ".join(f"{k}={v}" for k, v in summary.items()))
