@@ -159,6 +159,8 @@ def generate_dataset(
             process keeps about 1.4 of 2 cores busy on these small batched solves; two
             processes of 175 episodes each ran 350 episodes in 58 s where one process took
             75 s. The files do not depend on it. `inverse-games generate` uses one per CPU.
+            A script that calls this with `workers > 1` needs the usual
+            `if __name__ == "__main__":` guard (spawned processes import it again).
     """
     if chunk is None:
         chunk = -(-episodes // -(-episodes // MAX_CHUNK)) if episodes > 0 else 1
