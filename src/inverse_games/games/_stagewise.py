@@ -65,20 +65,15 @@ class StagewiseStructure(KKTStructure):
         x0, params = theta
         dtype = z.dtype
         controls = game.split_controls(u_flat)
-        x0s = game.split_state(x0)
         eye_t = jnp.eye(horizon, dtype=dtype)
 
         # ---- per player: rollout, dynamics Jacobians, sensitivities ---------------------
+        trajectory = game.rollout(x0, u_flat)
         states, before, jac_x, sens, sens_before = [], [], [], [], []
         for k, player in enumerate(game.players):
             dyn, nx, nu = player.dynamics, nxs[k], nus[k]
-
-            def body(x, u, dyn=dyn):
-                x_next = dyn(x, u)
-                return x_next, x_next
-
-            xs = jax.lax.scan(body, x0s[k], controls[k])[1]  # x_1 .. x_T
-            xb = jnp.concatenate([x0s[k][None], xs[:-1]], axis=0)  # x_0 .. x_{T-1}
+            xs = trajectory.states[k][1:]  # x_1 .. x_T
+            xb = trajectory.states[k][:-1]  # x_0 .. x_{T-1}
             a, b = jax.vmap(jax.jacfwd(dyn, argnums=(0, 1)))(xb, controls[k])
 
             # S_{t+1} = A_t S_t + B_t E_t with S_0 = 0, S_t = dx_t/du (nx, T nu).

@@ -236,6 +236,12 @@ class TrajectoryGame(eqx.Module):
                 blocks.append((_Block(-1, k), self.shared_constraints))
         return blocks
 
+    def mcp_size(self, dtype=None, params=None) -> int:
+        """Length of the flat MCP vector (controls, then multipliers): the size of a
+        warm start."""
+        layout = self.constraint_layout(dtype, params)
+        return self.n_controls + sum(self.horizon * b.width for b in layout)
+
     def constraint_layout(self, dtype=None, params=None) -> tuple[_Block, ...]:
         """Owner and width of every constraint group (multipliers are `(T, width)` each,
         stacked group after group, time-major within a group)."""
@@ -434,7 +440,7 @@ def solve_game(
     if warm_start is not None:
         z = warm_start.mcp.z if isinstance(warm_start, GameSolution) else jnp.asarray(warm_start)
         n = game.n_controls
-        m = sum(game.horizon * b.width for b in game.constraint_layout(x0.dtype, params))
+        m = game.mcp_size(x0.dtype, params) - n
         if z.shape != (n + m,):
             raise ValueError(
                 f"solve_game: warm start has shape {z.shape}, expected ({n + m},) "
@@ -505,7 +511,7 @@ def solve_games(
     one = jax.tree_util.tree_map(lambda a: a[0], params)
     if warm_starts is not None:
         n = game.n_controls
-        m = sum(game.horizon * b.width for b in game.constraint_layout(x0.dtype, one))
+        m = game.mcp_size(x0.dtype, one) - n
         warm_starts = jnp.asarray(warm_starts)
         if warm_starts.shape != (n_batch, n + m):
             raise ValueError(

@@ -77,6 +77,4 @@ class GroundTruth(AbstractPlanner):
 
 
 def _n_z(scenario: AbstractScenario, params, dtype) -> int:
-    game = scenario.game()
-    layout = game.constraint_layout(dtype, params)
-    return game.n_controls + sum(game.horizon * b.width for b in layout)
+    return scenario.game().mcp_size(dtype, params)

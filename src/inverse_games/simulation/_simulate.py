@@ -158,9 +158,7 @@ def simulate(
     # instead of two (compiling dominated short runs), and episode starts are easy
     # (median 10 iterations, well inside the warm cap).
     one = jax.tree_util.tree_map(lambda a: a[0], params)
-    n_z = game.n_controls + sum(
-        game.horizon * b.width for b in game.constraint_layout(x.dtype, one)
-    )
+    n_z = game.mcp_size(x.dtype, one)
     first = solve_games(
         game,
         x,

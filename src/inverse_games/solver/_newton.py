@@ -377,9 +377,16 @@ def iterate_queue(
             new_idx = jnp.where(finished, nxt + rank, idx)
             new_idx = jnp.where(finished & (new_idx >= n_problems), n_problems, new_idx)
             take = jnp.minimum(new_idx, n_problems - 1)
-            fresh = v_init(fn, _take(thetas, take), lower, upper, z0s[take], valids[take], solver)
             refill = finished & (new_idx < n_problems)
-            st = _select(refill, fresh, st)
+
+            def fill(st):
+                t = take
+                fresh = v_init(fn, _take(thetas, t), lower, upper, z0s[t], valids[t], solver)
+                return _select(refill, fresh, st)
+
+            # Once every problem is handed out there is nothing to refill: skip the
+            # initial evaluations of all slots.
+            st = lax.cond(jnp.any(refill), fill, lambda st: st, st)
             return new_idx.astype(jnp.int32), st, nxt + jnp.sum(finished).astype(jnp.int32), out
 
         idx, st, nxt, out = lax.cond(
