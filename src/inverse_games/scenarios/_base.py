@@ -21,7 +21,9 @@ class AbstractScenario(eqx.Module):
     """Interface of a scenario (player 0 is the ego, player 1 the opponent).
 
     Subclasses provide `name`, `horizon`, `episode_steps`, `game`, `sample_episode`,
-    `observe` and `truth`; `brake` has a default.
+    `observe` and `truth`; `brake` has a default. A belief model (`inverse_games.inference`)
+    also needs `hidden_box` and `with_hidden` (which hidden parameters it infers, and how
+    they enter the game); `hidden_prior` and `hidden_names` are for evaluation and plots.
     """
 
     name: eqx.AbstractClassVar[str]
@@ -43,6 +45,37 @@ class AbstractScenario(eqx.Module):
     @abc.abstractmethod
     def truth(self, params: PyTree) -> Float[Array, " d"]:
         """The hidden quantity to infer (e.g. the opponent goal), for evaluation only."""
+
+    # ---- what a belief model needs ---------------------------------------------------------
+    @property
+    def hidden_box(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """`(lower, upper)` bounds of the hidden parameter `truth(params)` (`d` numbers
+        each): a decoder squashes its output into this box."""
+        raise NotImplementedError(
+            f"{type(self).__name__} does not define `hidden_box` (the bounds of the hidden "
+            "parameter), which inference needs"
+        )
+
+    def with_hidden(self, known: Float[Array, " P"], hidden: Float[Array, " d"]) -> PyTree:
+        """Game parameters for one window: the episode's flat parameters `known` (as the
+        dataset stores them, `(P,)`) with their hidden part replaced by `hidden` `(d,)`.
+        The hidden part of `known` must not influence the result (it is the truth)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} does not define `with_hidden` (how a hidden parameter "
+            "enters the game), which inference needs"
+        )
+
+    @property
+    def hidden_prior(self):
+        """The prior the scenario samples hidden parameters from (a `GoalMixture`), for
+        evaluation against the learned prior; `None` if it has no closed form."""
+        return None
+
+    @property
+    def hidden_names(self) -> tuple[str, ...]:
+        """Axis labels of the hidden parameter's components (with units)."""
+        lo, _ = self.hidden_box
+        return tuple(f"hidden[{i}]" for i in range(len(lo)))
 
     def admissible(self, trajectory: Trajectory, params: PyTree) -> Bool[Array, ""]:
         """Equilibrium selection under restarts: whether a solution that the solver found

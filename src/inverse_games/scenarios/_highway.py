@@ -106,6 +106,23 @@ class Highway(AbstractScenario):
     def truth(self, params: Float[Array, " 2"]) -> Float[Array, " 1"]:
         return params[1:]
 
+    @property
+    def hidden_box(self) -> tuple[tuple[float], tuple[float]]:
+        """The rear car's desired speed lies in `[0, max_speed]`."""
+        return ((0.0,), (self.max_speed,))
+
+    @property
+    def hidden_prior(self) -> GoalMixture:
+        return self.speed_prior
+
+    @property
+    def hidden_names(self) -> tuple[str]:
+        return ("rear desired speed (m/s)",)
+
+    def with_hidden(self, known: Float[Array, " 2"], hidden: Float[Array, " 1"]) -> Array:
+        """Desired speeds `(2,)`: the ego's from `known`, the rear car's `hidden`."""
+        return jnp.concatenate([jnp.asarray(known)[:1], jnp.asarray(hidden)])
+
     def brake(self, state: Float[Array, " 4"]) -> Float[Array, " 2"]:
         v = state[jnp.array([1, 3])]
         return jnp.clip(-v / self.dt, -self.max_acceleration, self.max_acceleration)

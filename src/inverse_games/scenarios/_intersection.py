@@ -211,6 +211,24 @@ class Intersection(AbstractScenario):
         """The opponent goal."""
         return params[1]
 
+    @property
+    def hidden_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The opponent goal's box (`goal_box`)."""
+        return self.goal_box
+
+    @property
+    def hidden_prior(self) -> GoalMixture:
+        return self.goal_prior
+
+    @property
+    def hidden_names(self) -> tuple[str, str]:
+        return ("opponent goal x", "opponent goal y")
+
+    def with_hidden(self, known: Float[Array, " 4"], hidden: Float[Array, " 2"]) -> Array:
+        """Goals `(2, 2)`: the ego goal from `known` (flat goals, ego first), the opponent
+        goal `hidden`."""
+        return jnp.stack([jnp.asarray(known)[:2], jnp.asarray(hidden)])
+
     def admissible(self, trajectory: Trajectory, params: Float[Array, "2 2"]) -> Array:
         """Equilibrium selection: a solution found only after the solver left the plain
         Newton path from the warm start (a continuation or a restart, which can drift or

@@ -1,0 +1,76 @@
+"""Loading a trained run for inference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from ..data import DatasetError, scenario_from_config
+from ..scenarios import AbstractScenario
+from ._checkpoint import RunError, read_leaves, read_run
+from ._config import TrainConfig, VAEConfig, config_from_dict
+from ._model import StructuredVAE
+
+
+class TrainedRun:
+    """A run folder opened for inference.
+
+    Attributes:
+        folder: the run folder.
+        info: the contents of `run.json` (configuration, sizes, history, ...).
+        scenario: the scenario the model was trained on.
+        model: the `StructuredVAE` of the best validation epoch; `model.sample_posterior`
+            and `model.sample_prior` give samples in the scenario's units.
+        model_config, train_config: the run's configuration.
+    """
+
+    def __init__(self, folder: Path, info: dict, scenario, model, model_config, train_config):
+        self.folder = folder
+        self.info = info
+        self.scenario: AbstractScenario = scenario
+        self.model: StructuredVAE = model
+        self.model_config: VAEConfig = model_config
+        self.train_config: TrainConfig = train_config
+
+    @property
+    def history(self) -> list[dict]:
+        return self.info["history"]
+
+    @property
+    def best_epoch(self) -> int:
+        return int(self.info["model"]["epoch"])
+
+
+def model_template(scenario: AbstractScenario, config: VAEConfig, obs_dim: int) -> StructuredVAE:
+    """A model of the right architecture (values to be overwritten by a load)."""
+    dtype = jnp.result_type(float)
+    return StructuredVAE(
+        config,
+        jnp.zeros((obs_dim,), dtype),
+        jnp.ones((obs_dim,), dtype),
+        scenario.hidden_box,
+        key=jax.random.PRNGKey(0),
+    )
+
+
+def load_run(folder: str | Path) -> TrainedRun:
+    """Open a run folder written by `train` (its best-validation model).
+
+    Raises `RunError` naming the problem for a missing, corrupt or foreign folder, a model
+    file that does not match the run's architecture, or a run that has not finished an
+    epoch yet."""
+    folder = Path(folder)
+    info = read_run(folder)
+    try:
+        scenario = scenario_from_config(info["scenario"])
+    except DatasetError as err:
+        raise RunError(f"{folder / 'run.json'}: {err}") from None
+    model_config, train_config = config_from_dict(info["config"], source=str(folder / "run.json"))
+    if "model" not in info:
+        raise RunError(f"{folder}: no model yet (training has not finished an epoch)")
+    like = model_template(scenario, model_config, int(info["sizes"]["obs_dim"]))
+    entry = info["model"]
+    model = read_leaves(folder / entry["file"], like, digest=entry["sha256"], what="model")
+    return TrainedRun(folder, info, scenario, model, model_config, train_config)

@@ -1,0 +1,403 @@
+"""Training a structured VAE through the game solver: resumable, reproducible.
+
+Each step draws a minibatch of training windows (a fresh permutation per epoch, seeded by
+`(seed, epoch)`), one reparameterisation sample per window (key `(seed, epoch, step)`),
+solves the batch's games with the batched work-queue solver, and takes an Adam step on
+the mean negative ELBO of the converged windows (`negative_elbo`). Because every random
+number is a function of `(seed, epoch, step)` and the state is model, optimiser and
+warm-start caches, a run interrupted at any step and resumed from its checkpoint computes
+exactly what the uninterrupted run computes.
+
+Warm starts: each window keeps the equilibrium of its last converged solve (its own
+decoded parameters of the previous visit, one epoch earlier) and starts the next solve
+there; a window never solved starts from zeros. `TrainConfig.warm_start=False` starts every
+solve from zeros (bench/vae.py measures the iterations this saves).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..data import Dataset, load_dataset, scenario_config
+from ..solver import SemismoothNewton
+from ._checkpoint import (
+    FORMAT,
+    VERSION,
+    RunError,
+    read_leaves,
+    read_run,
+    save_checkpoint,
+    write_leaves,
+)
+from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
+from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
+from ._elbo import Batch, GameObservationModel, negative_elbo
+from ._model import StructuredVAE
+
+_SUMS = ("loss", "reconstruction", "kl", "used", "failed", "valid", "iterations")
+
+
+def _replace_nets(model: StructuredVAE, nets) -> StructuredVAE:
+    return eqx.tree_at(lambda m: (m.encoder, m.decoder), model, nets)
+
+
+def _loss(nets, model, batch, observation_model, key, kl_weight):
+    return negative_elbo(
+        _replace_nets(model, nets), batch, observation_model, key=key, kl_weight=kl_weight
+    )
+
+
+@eqx.filter_jit
+def _train_step(model, opt_state, batch, key, observation_model, optimizer, kl_weight):
+    # Only the networks are trained: the normaliser and the box are data.
+    nets = (model.encoder, model.decoder)
+    (loss, terms), grads = eqx.filter_value_and_grad(_loss, has_aux=True)(
+        nets, model, batch, observation_model, key, kl_weight
+    )
+    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(nets, eqx.is_inexact_array))
+    model = _replace_nets(model, eqx.apply_updates(nets, updates))
+    return model, opt_state, loss, terms
+
+
+@eqx.filter_jit
+def _eval_step(model, batch, key, observation_model, kl_weight):
+    return negative_elbo(model, batch, observation_model, key=key, kl_weight=kl_weight)
+
+
+@functools.lru_cache(maxsize=16)
+def build_optimizer(config: TrainConfig, steps_per_epoch: int) -> optax.GradientTransformation:
+    """Element-wise clipping, then Adam with the configured schedule. Cached: the same
+    object for the same settings, so that compiled training steps are reused."""
+    if config.schedule == "cosine":
+        lr = optax.cosine_decay_schedule(
+            config.learning_rate, config.epochs * steps_per_epoch, alpha=config.final_lr_fraction
+        )
+    else:
+        lr = config.learning_rate
+    return optax.chain(optax.clip(config.clip_value), optax.adam(lr))
+
+
+def observation_model(scenario, model_config: VAEConfig, train_config: TrainConfig, obs_std):
+    """The likelihood of a run: variance from the config, solver with the training budget."""
+    if model_config.likelihood_noise is not None:
+        inv_var = (np.asarray(obs_std) / model_config.likelihood_noise) ** 2
+    else:
+        inv_var = np.full(np.shape(obs_std), 1.0 / model_config.likelihood_variance)
+    solver = SemismoothNewton(max_iterations=train_config.solver_max_iterations)
+    return GameObservationModel(scenario, solver, jnp.asarray(inv_var))
+
+
+def _batch(windows: Windows, idx: np.ndarray, cache: np.ndarray, size: int) -> Batch:
+    """A batch of exactly `size` rows (padding repeats row 0, marked invalid)."""
+    valid = np.zeros(size, bool)
+    valid[: len(idx)] = True
+    full = np.concatenate([idx, np.full(size - len(idx), idx[0], dtype=idx.dtype)])
+    return Batch(
+        observations=jnp.asarray(windows.observations[full]),
+        initial_states=jnp.asarray(windows.initial_states[full]),
+        known=jnp.asarray(windows.known[full]),
+        warm_starts=jnp.asarray(cache[full]),
+        valid=jnp.asarray(valid),
+    ), full
+
+
+def _accumulate(sums: dict, loss, terms, valid: np.ndarray) -> None:
+    used = np.asarray(terms.used)
+    sums["loss"] += float(np.sum((np.asarray(terms.reconstruction) + np.asarray(terms.kl))[used]))
+    sums["reconstruction"] += float(np.sum(np.asarray(terms.reconstruction)[used]))
+    sums["kl"] += float(np.sum(np.asarray(terms.kl)[used]))
+    sums["used"] += int(used.sum())
+    sums["failed"] += int((valid & ~np.asarray(terms.converged)).sum())
+    sums["valid"] += int(valid.sum())
+    sums["iterations"] += int(np.asarray(terms.iterations)[valid].sum())
+
+
+def _summary(sums: dict, prefix: str) -> dict:
+    used, valid = max(sums["used"], 1), max(sums["valid"], 1)
+    return {
+        f"{prefix}_loss": sums["loss"] / used,
+        f"{prefix}_reconstruction": sums["reconstruction"] / used,
+        f"{prefix}_kl": sums["kl"] / used,
+        f"{prefix}_failed_fraction": sums["failed"] / valid,
+        f"{prefix}_iterations_mean": sums["iterations"] / valid,
+    }
+
+
+class _Setup(eqx.Module):
+    """Everything a run derives from its dataset and configuration."""
+
+    scenario: object
+    model_config: VAEConfig
+    train_config: TrainConfig
+    train_windows: object
+    val_windows: object
+    n_z: int
+
+
+def _setup(dataset: Dataset, model_config: VAEConfig, train_config: TrainConfig) -> _Setup:
+    scenario = check_dataset(dataset)
+    train_w = load_windows(dataset, "train", skip_failed=train_config.skip_failed_windows)
+    val_w = load_windows(dataset, "val", skip_failed=train_config.skip_failed_windows)
+    if len(train_w) < train_config.batch_size:
+        raise ValueError(
+            f"{dataset.folder}: {len(train_w)} training windows, fewer than one batch of "
+            f"{train_config.batch_size}"
+        )
+    if len(val_w) == 0:
+        raise ValueError(f"{dataset.folder}: no validation windows")
+    if 0 < train_config.val_windows < len(val_w):
+        rng = np.random.default_rng([train_config.seed, 7])
+        val_w = val_w.take(np.sort(rng.choice(len(val_w), train_config.val_windows, replace=False)))
+    dtype = jnp.result_type(float)
+    params = scenario.with_hidden(
+        jnp.asarray(train_w.known[0], dtype), jnp.asarray(train_w.truth[0], dtype)
+    )
+    n_z = scenario.game().mcp_size(dtype, params)
+    return _Setup(scenario, model_config, train_config, train_w, val_w, n_z)
+
+
+def _initial_model(setup: _Setup) -> StructuredVAE:
+    obs = setup.train_windows.observations
+    key = jax.random.fold_in(jax.random.PRNGKey(setup.train_config.seed), 0)
+    return StructuredVAE(
+        setup.model_config, obs.mean(0), obs.std(0) + 1e-5, setup.scenario.hidden_box, key=key
+    )
+
+
+def _fresh_run(dataset: Dataset, setup: _Setup) -> dict:
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "scenario": scenario_config(setup.scenario),
+        "dataset": dataset_fingerprint(dataset),
+        "config": config_to_dict(setup.model_config, setup.train_config),
+        "sizes": {
+            "obs_dim": int(setup.train_windows.observations.shape[1]),
+            "hidden_dim": len(setup.scenario.hidden_box[0]),
+            "n_z": int(setup.n_z),
+            "train_windows": len(setup.train_windows),
+            "val_windows": len(setup.val_windows),
+            "skipped_train_windows": setup.train_windows.skipped,
+        },
+        "epoch": 0,
+        "step": 0,
+        "history": [],
+        "partial": {k: 0 for k in _SUMS},
+        "wall_s": 0.0,
+    }
+
+
+def _check_resume(run: dict, dataset: Dataset, model_config: VAEConfig, train_config: TrainConfig):
+    if run["dataset"] != dataset_fingerprint(dataset):
+        raise RunError(
+            f"the run was trained on another dataset ({run['dataset']['scenario']['name']}, "
+            f"{run['dataset']['episodes']} episodes, seed {run['dataset']['seed']}) than "
+            f"{dataset.folder}; use a new --out folder"
+        )
+    saved = run["config"]
+    new = config_to_dict(model_config, train_config)
+    diff = [
+        f"[{t}] {k}: {saved[t].get(k)!r} in the run, {v!r} now"
+        for t in new
+        for k, v in new[t].items()
+        if saved[t].get(k) != v and (t, k) != ("train", "epochs")
+    ]
+    if diff:
+        raise RunError(
+            "cannot resume with another configuration (" + "; ".join(diff) + "); use a new "
+            "--out folder, or the run's own configuration"
+        )
+
+
+def train(
+    data: str | Path | Dataset,
+    out: str | Path,
+    *,
+    model_config: VAEConfig | None = None,
+    train_config: TrainConfig | None = None,
+    epochs: int | None = None,
+    max_steps: int | None = None,
+    progress: bool = True,
+    on_epoch: Callable[[Path, dict], None] | None = None,
+) -> dict:
+    """Train (or resume training) a structured VAE on a dataset folder.
+
+    Args:
+        data: dataset folder (or an open `Dataset`).
+        out: run folder; if it holds a run, training resumes from its checkpoint (the
+            dataset and configuration must match; `epochs` may be raised).
+        model_config, train_config: defaults `VAEConfig()`, `TrainConfig()`; when
+            resuming, `None` means the run's own.
+        epochs: overrides `train_config.epochs`.
+        max_steps: stop (with a checkpoint) after this many steps of this call.
+        progress: show a progress bar.
+        on_epoch: called as `on_epoch(out, run)` after every epoch's checkpoint (the CLI
+            plots the learning curve there).
+
+    Returns:
+        The run dictionary (as in `run.json`; `load_run(out)` gives the model).
+
+    Ctrl-C writes a checkpoint at the current step before re-raising `KeyboardInterrupt`;
+    the same call again resumes exactly.
+    """
+    dataset = data if isinstance(data, Dataset) else load_dataset(data)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a run folder")
+    resuming = (out / "run.json").is_file()
+    if resuming:
+        run = read_run(out)
+        saved_model, saved_train = config_from_dict(run["config"], source=str(out / "run.json"))
+        model_config = saved_model if model_config is None else model_config
+        train_config = saved_train if train_config is None else train_config
+    model_config = VAEConfig() if model_config is None else model_config
+    train_config = TrainConfig() if train_config is None else train_config
+    if epochs is not None:
+        train_config = eqx.tree_at(lambda c: c.epochs, train_config, epochs)
+        TrainConfig.__check_init__(train_config)
+    if resuming:
+        _check_resume(run, dataset, model_config, train_config)
+    setup = _setup(dataset, model_config, train_config)
+    steps_per_epoch = len(setup.train_windows) // train_config.batch_size
+    optimizer = build_optimizer(train_config, steps_per_epoch)
+    model = _initial_model(setup)
+    opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
+    dtype = jnp.result_type(float)
+    caches = (
+        jnp.zeros((len(setup.train_windows), setup.n_z), dtype),
+        jnp.zeros((len(setup.val_windows), setup.n_z), dtype),
+    )
+    if resuming:
+        ck = run.get("checkpoint")
+        if ck is None:
+            raise RunError(f"{out}: run.json names no checkpoint")
+        model, opt_state, *caches = read_leaves(
+            out / ck["file"], (model, opt_state, *caches), digest=ck["sha256"], what="checkpoint"
+        )
+        run["config"] = config_to_dict(model_config, train_config)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        run = _fresh_run(dataset, setup)
+    train_cache, val_cache = (np.array(c) for c in caches)
+    obs_model = observation_model(setup.scenario, model_config, train_config, model.obs_std)
+    base = jax.random.PRNGKey(train_config.seed)
+    steps_done = 0
+    best = min((h["val_loss"] for h in run["history"]), default=np.inf)
+
+    def checkpoint():
+        nonlocal run
+        state = (model, opt_state, jnp.asarray(train_cache), jnp.asarray(val_cache))
+        run = save_checkpoint(out, run, state)
+
+    from tqdm.auto import tqdm
+
+    try:
+        while run["epoch"] < train_config.epochs:
+            epoch = run["epoch"]
+            t0 = time.perf_counter()
+            perm = np.random.default_rng([train_config.seed, epoch]).permutation(
+                len(setup.train_windows)
+            )
+            sums = dict(run["partial"])
+            bar = tqdm(
+                total=steps_per_epoch,
+                initial=run["step"],
+                desc=f"epoch {epoch + 1}/{train_config.epochs}",
+                disable=not progress,
+                leave=False,
+            )
+            while run["step"] < steps_per_epoch:
+                if max_steps is not None and steps_done >= max_steps:
+                    raise _StopRequested
+                step = run["step"]
+                idx = perm[step * train_config.batch_size : (step + 1) * train_config.batch_size]
+                batch, full = _batch(setup.train_windows, idx, train_cache, train_config.batch_size)
+                key = jax.random.fold_in(jax.random.fold_in(base, epoch + 1), step)
+                model, opt_state, loss, terms = _train_step(
+                    model, opt_state, batch, key, obs_model, optimizer, train_config.kl_weight
+                )
+                if not np.isfinite(float(loss)):
+                    raise FloatingPointError(
+                        f"non-finite loss at epoch {epoch + 1}, step {step}; lower "
+                        "[train] learning_rate or clip_value"
+                    )
+                if train_config.warm_start:
+                    conv = np.asarray(terms.converged)
+                    train_cache[idx[conv]] = np.asarray(terms.z)[conv]
+                _accumulate(sums, loss, terms, np.ones(len(idx), bool))
+                run["partial"], run["step"] = sums, step + 1
+                steps_done += 1
+                bar.update(1)
+                s = _summary(sums, "t")
+                bar.set_postfix(
+                    elbo=f"{-s['t_loss']:.2f}",
+                    rec=f"{s['t_reconstruction']:.2f}",
+                    kl=f"{s['t_kl']:.2f}",
+                    failed=sums["failed"],
+                )
+            bar.close()
+            val_sums = {k: 0 for k in _SUMS}
+            vkey = jax.random.fold_in(base, 0)
+            for b, start in enumerate(range(0, len(setup.val_windows), train_config.batch_size)):
+                idx = np.arange(start, min(start + train_config.batch_size, len(setup.val_windows)))
+                batch, _ = _batch(setup.val_windows, idx, val_cache, train_config.batch_size)
+                loss, terms = _eval_step(
+                    model, batch, jax.random.fold_in(vkey, b), obs_model, train_config.kl_weight
+                )
+                conv = np.asarray(terms.converged)[: len(idx)]
+                val_cache[idx[conv]] = np.asarray(terms.z)[: len(idx)][conv]
+                valid = np.zeros(train_config.batch_size, bool)
+                valid[: len(idx)] = True
+                _accumulate(val_sums, loss, terms, valid)
+            epoch_s = time.perf_counter() - t0
+            entry = {"epoch": epoch + 1, **_summary(sums, "train"), **_summary(val_sums, "val")}
+            entry["learning_rate"] = _learning_rate(train_config, steps_per_epoch, epoch + 1)
+            entry["epoch_s"] = epoch_s
+            run["wall_s"] = run.get("wall_s", 0.0) + epoch_s
+            entry["wall_s"] = run["wall_s"]
+            run["history"] = run["history"] + [entry]
+            run["epoch"], run["step"] = epoch + 1, 0
+            run["partial"] = {k: 0 for k in _SUMS}
+            old_model = run.get("model", {}).get("file")
+            if entry["val_loss"] < best:
+                # A new name per epoch: run.json (replaced atomically by the checkpoint)
+                # always names a model file whose checksum it holds.
+                best = entry["val_loss"]
+                name = f"model-{epoch + 1:05d}.eqx"
+                run["model"] = {
+                    "file": name,
+                    "sha256": write_leaves(out / name, model),
+                    "epoch": epoch + 1,
+                }
+            checkpoint()
+            if old_model and old_model != run["model"]["file"] and (out / old_model).exists():
+                (out / old_model).unlink()
+            if on_epoch is not None:
+                on_epoch(out, run)
+    except (KeyboardInterrupt, _StopRequested) as err:
+        checkpoint()
+        if isinstance(err, KeyboardInterrupt):
+            raise
+    return run
+
+
+class _StopRequested(Exception):
+    """`max_steps` reached: checkpoint and return."""
+
+
+def _learning_rate(config: TrainConfig, steps_per_epoch: int, epoch: int) -> float:
+    if config.schedule == "constant":
+        return config.learning_rate
+    schedule = optax.cosine_decay_schedule(
+        config.learning_rate, config.epochs * steps_per_epoch, alpha=config.final_lr_fraction
+    )
+    return float(schedule(epoch * steps_per_epoch))

@@ -1,0 +1,122 @@
+"""The negative ELBO: analytic KL against Monte Carlo, gradients through the solver
+against central finite differences."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from _toy import ToyLine
+from conftest import SMALL
+
+from inverse_games.inference import (
+    Batch,
+    GameObservationModel,
+    StructuredVAE,
+    gaussian_kl,
+    negative_elbo,
+)
+from inverse_games.solver import SemismoothNewton
+
+
+def test_kl_matches_monte_carlo():
+    key = jax.random.PRNGKey(0)
+    mean = jnp.array([0.3, -1.2, 0.0])
+    std = jnp.array([0.5, 1.7, 0.05])
+    z = mean + std * jax.random.normal(key, (400_000, 3))
+    log_q = jnp.sum(-0.5 * ((z - mean) / std) ** 2 - jnp.log(std), axis=1)
+    log_p = jnp.sum(-0.5 * z**2, axis=1)
+    mc = log_q - log_p
+    se = float(jnp.std(mc)) / np.sqrt(len(mc))
+    assert abs(float(gaussian_kl(mean, std)) - float(jnp.mean(mc))) < 4 * se
+    # Zero exactly at the prior; the scale is a standard deviation, not a variance.
+    assert float(gaussian_kl(jnp.zeros(3), jnp.ones(3))) == 0.0
+    assert np.isclose(
+        float(gaussian_kl(jnp.zeros(1), jnp.full(1, 2.0))), 0.5 * (4 - 1 - 2 * np.log(2))
+    )
+
+
+def _toy_batch(scenario, n=4):
+    keys = jax.random.split(jax.random.PRNGKey(5), n)
+    x0, params = scenario.sample_episodes(keys)
+    game = scenario.game()
+    from inverse_games.games import solve_games
+
+    sol = solve_games(game, x0, params)
+    states = jnp.concatenate(sol.states, axis=-1)[:, 1:]
+    y = jax.vmap(scenario.observe)(states).reshape(n, -1)
+    y = y + 0.05 * jax.random.normal(jax.random.PRNGKey(6), y.shape)
+    n_z = sol.mcp.z.shape[1]
+    return Batch(y, x0, params, jnp.zeros((n, n_z)), jnp.ones(n, bool)), y
+
+
+@eqx.filter_jit
+def _loss(nets, model, batch, om, key):
+    model = eqx.tree_at(lambda m: (m.encoder, m.decoder), model, nets)
+    return negative_elbo(model, batch, om, key=key)
+
+
+_grad = eqx.filter_jit(eqx.filter_grad(_loss, has_aux=True))
+
+
+def _setup():
+    scenario = ToyLine()
+    batch, y = _toy_batch(scenario)
+    model = StructuredVAE(
+        SMALL, y.mean(0), y.std(0) + 0.1, scenario.hidden_box, key=jax.random.PRNGKey(1)
+    )
+    om = GameObservationModel(scenario, SemismoothNewton(), jnp.full(y.shape[1], 2.0))
+    return model, batch, om
+
+
+def test_gradient_reaches_both_networks_and_matches_finite_differences():
+    model, batch, om = _setup()
+    key = jax.random.PRNGKey(2)
+    nets = (model.encoder, model.decoder)
+    grads, _ = _grad(nets, model, batch, om, key)
+    for part, g in zip(("encoder", "decoder"), grads, strict=True):
+        leaves = jax.tree_util.tree_leaves(eqx.filter(g, eqx.is_inexact_array))
+        flat = jnp.concatenate([x.ravel() for x in leaves])
+        assert bool(jnp.all(jnp.isfinite(flat))), part
+        assert float(jnp.max(jnp.abs(flat))) > 1e-6, f"no gradient reaches the {part}"
+    # Directional derivatives along random directions against central differences.
+    params, static = eqx.partition(nets, eqx.is_inexact_array)
+    g_params = jax.tree_util.tree_leaves(eqx.filter(grads, eqx.is_inexact_array))
+    rng = np.random.default_rng(0)
+    h = 1e-5
+    for _ in range(3):
+        direction = jax.tree_util.tree_map(
+            lambda x: jnp.asarray(rng.standard_normal(x.shape)), params
+        )
+        plus = jax.tree_util.tree_map(lambda p, d: p + h * d, params, direction)
+        minus = jax.tree_util.tree_map(lambda p, d: p - h * d, params, direction)
+        f_plus, _ = _loss(eqx.combine(plus, static), model, batch, om, key)
+        f_minus, _ = _loss(eqx.combine(minus, static), model, batch, om, key)
+        fd = (f_plus - f_minus) / (2 * h)
+        analytic = sum(
+            jnp.sum(g * d)
+            for g, d in zip(g_params, jax.tree_util.tree_leaves(direction), strict=True)
+        )
+        assert np.isclose(float(analytic), float(fd), rtol=1e-5, atol=1e-7), (analytic, fd)
+
+
+def test_failed_solves_are_masked():
+    model, batch, om = _setup()
+    # A NaN warm start makes the solver report invalid input: two windows fail.
+    warm = batch.warm_starts.at[1:3].set(jnp.nan)
+    failing = eqx.tree_at(lambda b: b.warm_starts, batch, warm)
+    nets = (model.encoder, model.decoder)
+    key = jax.random.PRNGKey(0)
+    value, terms = _loss(nets, model, failing, om, key)
+    assert np.array_equal(np.asarray(terms.used), [True, False, False, True])
+    # The loss is the mean over the two good windows, and so is its gradient.
+    kept = eqx.tree_at(lambda b: b.valid, batch, jnp.array([True, False, False, True]))
+    value_kept, _ = _loss(nets, model, kept, om, key)
+    assert np.isclose(float(value), float(value_kept))
+    grads, _ = _grad(nets, model, failing, om, key)
+    grads_kept, _ = _grad(nets, model, kept, om, key)
+    for a, b in zip(
+        jax.tree_util.tree_leaves(eqx.filter(grads, eqx.is_inexact_array)),
+        jax.tree_util.tree_leaves(eqx.filter(grads_kept, eqx.is_inexact_array)),
+        strict=True,
+    ):
+        assert bool(jnp.all(jnp.isfinite(a))) and np.allclose(a, b)

@@ -1,0 +1,165 @@
+"""Training through the solver on the toy-line game: recovery of the hidden goal,
+exact resume, checkpoints and run folders, clear errors."""
+
+import json
+import shutil
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import FAST, SMALL
+
+from inverse_games.data import DatasetError, load_dataset, scenario_config
+from inverse_games.inference import (
+    ConfigError,
+    RunError,
+    TrainConfig,
+    VAEConfig,
+    check_dataset,
+    config_from_dict,
+    load_config,
+    load_run,
+    load_windows,
+    train,
+)
+from inverse_games.inference._checkpoint import read_leaves, write_leaves
+from inverse_games.scenarios import Highway
+
+
+def _leaves(tree):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(eqx.filter(tree, eqx.is_array))]
+
+
+def test_short_training_recovers_the_hidden_goal(toy_run, toy_dataset):
+    """The toy's observation identifies the goal: after a short training the posterior
+    mean is close to the truth on held-out windows, far closer than the prior's spread,
+    and the posterior is narrow there."""
+    run = load_run(toy_run)
+    assert [h["epoch"] for h in run.history] == [1, 2, 3, 4]
+    assert run.history[-1]["val_loss"] < run.history[0]["val_loss"]
+    val = load_windows(load_dataset(toy_dataset), "val")
+    keys = jax.random.split(jax.random.PRNGKey(0), len(val))
+    samples = jax.vmap(lambda y, k: run.model.sample_posterior(y, 200, key=k))(
+        jnp.asarray(val.observations), keys
+    )
+    error = np.abs(np.asarray(samples.mean(axis=1)) - val.truth)
+    prior_spread = np.std(val.truth)  # about 0.5: two modes at -0.5 and 0.5
+    assert np.median(error) < 0.15 * prior_spread, np.median(error)
+    assert np.median(np.asarray(samples.std(axis=1))) < 0.15 * prior_spread
+    # Every sample lies in the hidden box.
+    assert np.all(np.abs(np.asarray(samples)) <= 1.0)
+
+
+def test_resume_reproduces_the_uninterrupted_run(toy_run, toy_dataset, tmp_path):
+    out = tmp_path / "run"
+    # Stop 5 steps into epoch 2, then resume to the end.
+    per_epoch = json.loads((toy_run / "run.json").read_text())["sizes"]["train_windows"] // 16
+    train(
+        toy_dataset,
+        out,
+        model_config=SMALL,
+        train_config=FAST,
+        max_steps=per_epoch + 5,
+        progress=False,
+    )
+    info = json.loads((out / "run.json").read_text())
+    assert (info["epoch"], info["step"]) == (1, 5)
+    train(toy_dataset, out, progress=False)
+    a = load_run(toy_run)
+    b = load_run(out)
+    assert all(
+        np.array_equal(x, y) for x, y in zip(_leaves(a.model), _leaves(b.model), strict=True)
+    )
+    assert a.history[-1]["val_loss"] == b.history[-1]["val_loss"]
+    # The metrics file has one line per epoch, and matches run.json.
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["epoch"] for line in lines] == [1, 2, 3, 4]
+
+
+def test_checkpoint_round_trips_exactly(toy_run, tmp_path):
+    run = load_run(toy_run)
+    path = tmp_path / "m.eqx"
+    digest = write_leaves(path, run.model)
+    back = read_leaves(path, run.model, digest=digest, what="model")
+    assert all(np.array_equal(x, y) for x, y in zip(_leaves(run.model), _leaves(back), strict=True))
+    key = jax.random.PRNGKey(3)
+    y = jnp.zeros(run.model.obs_dim)
+    assert np.array_equal(
+        run.model.sample_posterior(y, 5, key=key), back.sample_posterior(y, 5, key=key)
+    )
+
+
+def test_a_model_of_another_architecture_is_refused(toy_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(toy_run, out)
+    info = json.loads((out / "run.json").read_text())
+    info["config"]["model"]["decoder_widths"] = [64]
+    (out / "run.json").write_text(json.dumps(info))
+    with pytest.raises(RunError, match="another architecture"):
+        load_run(out)
+
+
+def test_a_corrupt_model_file_is_refused(toy_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(toy_run, out)
+    info = json.loads((out / "run.json").read_text())
+    model = out / info["model"]["file"]
+    model.write_bytes(model.read_bytes()[:-10])
+    with pytest.raises(RunError, match="checksum mismatch"):
+        load_run(out)
+    (out / "run.json").write_text("{not json")
+    with pytest.raises(RunError, match="corrupt run file"):
+        load_run(out)
+    with pytest.raises(RunError, match="no such run folder"):
+        load_run(tmp_path / "nowhere")
+
+
+def test_a_dataset_of_another_scenario_is_refused(toy_run, toy_dataset, tmp_path):
+    # The toy dataset relabelled as a highway dataset (same shards, other scenario).
+    other = tmp_path / "highway"
+    shutil.copytree(toy_dataset, other)
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["scenario"] = scenario_config(Highway())
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(RunError, match="another dataset"):
+        train(other, toy_run, progress=False)
+    with pytest.raises(DatasetError, match="dataset of scenario 'highway'"):
+        check_dataset(load_dataset(other), load_run(toy_run).scenario)
+
+
+def test_resuming_with_another_configuration_is_refused(toy_run, toy_dataset):
+    other = TrainConfig(epochs=4, batch_size=16, learning_rate=3e-3, val_windows=0, seed=3)
+    with pytest.raises(RunError, match="learning_rate"):
+        train(toy_dataset, toy_run, model_config=SMALL, train_config=other, progress=False)
+
+
+def test_config_errors_name_the_key(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[train]\nlearnig_rate = 1e-3\n")
+    with pytest.raises(
+        ConfigError, match="unknown key 'learnig_rate'.*did you mean 'learning_rate'"
+    ):
+        load_config(path)
+    path.write_text("[train]\nbatch_size = 'many'\n")
+    with pytest.raises(ConfigError, match=r"\[train\] batch_size: must be an integer"):
+        load_config(path)
+    path.write_text("[model]\nlikelihood_variance = -1\n")
+    with pytest.raises(ConfigError, match="likelihood_variance: must be a positive number"):
+        load_config(path)
+    path.write_text("[modle]\n")
+    with pytest.raises(ConfigError, match="unknown table"):
+        load_config(path)
+    path.write_text("[train\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(path)
+    path.write_text("[model]\nencoder_widths = [64, 64]\nlatent_dim = 4\n[train]\nepochs = 2\n")
+    model, train_cfg = load_config(path)
+    assert model == VAEConfig(encoder_widths=(64, 64), latent_dim=4)
+    assert train_cfg == TrainConfig(epochs=2)
+    json_path = tmp_path / "c.json"
+    json_path.write_text(json.dumps({"train": {"schedule": "linear"}}))
+    with pytest.raises(ConfigError, match="schedule: must be 'cosine' or 'constant'"):
+        load_config(json_path)
+    assert config_from_dict({}) == (VAEConfig(), TrainConfig())
