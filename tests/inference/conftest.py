@@ -9,7 +9,9 @@ from inverse_games.inference import TrainConfig, VAEConfig, train
 # The dataset's observation noise is the likelihood's: the observation identifies the goal.
 NOISE = 0.05
 SMALL = VAEConfig(latent_dim=2, encoder_widths=(32,), decoder_widths=(32,), likelihood_noise=NOISE)
-FAST = TrainConfig(epochs=4, batch_size=16, learning_rate=1e-2, val_windows=0, seed=3)
+FAST = TrainConfig(
+    epochs=4, batch_size=16, learning_rate=1e-2, val_windows=0, seed=3, keep_models=True
+)
 
 
 @pytest.fixture(scope="session")

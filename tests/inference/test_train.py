@@ -50,6 +50,13 @@ def test_short_training_recovers_the_hidden_goal(toy_run, toy_dataset):
     assert np.median(np.asarray(samples.std(axis=1))) < 0.15 * prior_spread
     # Every sample lies in the hidden box.
     assert np.all(np.abs(np.asarray(samples)) <= 1.0)
+    # Every epoch's model was kept; the best one is the one load_run gives by default.
+    best = load_run(toy_run, epoch=run.best_epoch).model
+    assert all(np.array_equal(x, y) for x, y in zip(_leaves(best), _leaves(run.model), strict=True))
+    first = load_run(toy_run, epoch=1).model
+    assert not np.array_equal(_leaves(first)[0], _leaves(run.model)[0])
+    with pytest.raises(RunError, match="no model kept for epoch 9"):
+        load_run(toy_run, epoch=9)
 
 
 def test_resume_reproduces_the_uninterrupted_run(toy_run, toy_dataset, tmp_path):
@@ -130,7 +137,7 @@ def test_a_dataset_of_another_scenario_is_refused(toy_run, toy_dataset, tmp_path
 
 
 def test_resuming_with_another_configuration_is_refused(toy_run, toy_dataset):
-    other = TrainConfig(epochs=4, batch_size=16, learning_rate=3e-3, val_windows=0, seed=3)
+    other = eqx.tree_at(lambda c: c.learning_rate, FAST, 3e-3)
     with pytest.raises(RunError, match="learning_rate"):
         train(toy_dataset, toy_run, model_config=SMALL, train_config=other, progress=False)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import _demo, _generate, _show
+from . import _demo, _generate, _posterior, _show, _train
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -29,10 +29,25 @@ def _parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print a dataset's manifest and draw it")
     _show.add_arguments(show)
     show.set_defaults(run=_show.run)
+    tr = sub.add_parser(
+        "train",
+        help="train a structured VAE on a dataset (resumable)",
+        description="Fit the structured VAE (encoder, decoder, game solver in the likelihood) "
+        "to a dataset's unlabelled windows. A checkpoint is written after every epoch and at "
+        "Ctrl-C; the same command resumes exactly where it stopped.",
+    )
+    _train.add_arguments(tr)
+    tr.set_defaults(run=_train.run)
+    post = sub.add_parser("posterior", help="plot a trained run's posterior along one episode")
+    _posterior.add_arguments(post)
+    post.set_defaults(run=_posterior.run)
     return parser
 
 
-_RESUME = {"generate": "; the shards written so far are kept: run the same command again to resume"}
+_RESUME = {
+    "generate": "; the shards written so far are kept: run the same command again to resume",
+    "train": "; a checkpoint was written: run the same command again to resume",
+}
 
 
 def main(argv: list[str] | None = None) -> int:

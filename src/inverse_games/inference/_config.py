@@ -86,6 +86,9 @@ class TrainConfig(eqx.Module):
         val_windows: validation windows evaluated each epoch (a fixed subset, with fixed
             noise, so epochs compare); `0` means all.
         solver_max_iterations: Newton iterations per training solve.
+        keep_models: also keep every epoch's model (`models/model-EEEEE.eqx`, loadable
+            with `load_run(folder, epoch=E)`), e.g. to evaluate the model where the
+            validation loss reached its plateau.
     """
 
     epochs: int = 60
@@ -100,6 +103,7 @@ class TrainConfig(eqx.Module):
     skip_failed_windows: bool = True
     val_windows: int = 2048
     solver_max_iterations: int = 100
+    keep_models: bool = False
 
     def __check_init__(self):
         for name in ("epochs", "batch_size", "solver_max_iterations"):

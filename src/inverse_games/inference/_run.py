@@ -55,8 +55,9 @@ def model_template(scenario: AbstractScenario, config: VAEConfig, obs_dim: int) 
     )
 
 
-def load_run(folder: str | Path) -> TrainedRun:
-    """Open a run folder written by `train` (its best-validation model).
+def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
+    """Open a run folder written by `train`: its best-validation model, or with `epoch`
+    the model after that epoch (kept when trained with `TrainConfig.keep_models`).
 
     Raises `RunError` naming the problem for a missing, corrupt or foreign folder, a model
     file that does not match the run's architecture, or a run that has not finished an
@@ -72,5 +73,13 @@ def load_run(folder: str | Path) -> TrainedRun:
         raise RunError(f"{folder}: no model yet (training has not finished an epoch)")
     like = model_template(scenario, model_config, int(info["sizes"]["obs_dim"]))
     entry = info["model"]
+    if epoch is not None:
+        done = {h["epoch"]: h for h in info["history"]}
+        if epoch not in done or "model_sha256" not in done[epoch]:
+            raise RunError(
+                f"{folder}: no model kept for epoch {epoch} (epochs done: {len(done)}; "
+                "models of every epoch are kept with [train] keep_models = true)"
+            )
+        entry = {"file": f"models/model-{epoch:05d}.eqx", "sha256": done[epoch]["model_sha256"]}
     model = read_leaves(folder / entry["file"], like, digest=entry["sha256"], what="model")
     return TrainedRun(folder, info, scenario, model, model_config, train_config)

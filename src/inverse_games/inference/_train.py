@@ -367,6 +367,9 @@ def train(
             run["history"] = run["history"] + [entry]
             run["epoch"], run["step"] = epoch + 1, 0
             run["partial"] = {k: 0 for k in _SUMS}
+            if train_config.keep_models:
+                name = f"models/model-{epoch + 1:05d}.eqx"
+                entry["model_sha256"] = write_leaves(out / name, model)
             old_model = run.get("model", {}).get("file")
             if entry["val_loss"] < best:
                 # A new name per epoch: run.json (replaced atomically by the checkpoint)

@@ -1,6 +1,22 @@
-"""Pictures: roads, trajectories, equilibria, episodes and priors."""
+"""Pictures: roads, trajectories, equilibria, episodes, priors and learned beliefs."""
 
+from ._belief import (
+    plot_learned_prior,
+    plot_learning_curve,
+    plot_likelihood_landscape,
+    plot_posterior_snapshots,
+)
 from ._episode import animate_episode, plot_episode, plot_goal_prior
 from ._intersection import draw_road, plot_equilibria
 
-__all__ = ["animate_episode", "draw_road", "plot_episode", "plot_equilibria", "plot_goal_prior"]
+__all__ = [
+    "animate_episode",
+    "draw_road",
+    "plot_episode",
+    "plot_equilibria",
+    "plot_goal_prior",
+    "plot_learned_prior",
+    "plot_learning_curve",
+    "plot_likelihood_landscape",
+    "plot_posterior_snapshots",
+]

@@ -1,0 +1,73 @@
+"""`inverse-games train`: fit a structured VAE to a dataset (resumable)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, help="dataset folder (`inverse-games generate`)")
+    parser.add_argument(
+        "--out", required=True, help="run folder (created; resumed if it holds a run)"
+    )
+    parser.add_argument(
+        "--config",
+        default=None,
+        help="TOML or JSON file with [model] and [train] tables (default: the authors' sizes, "
+        "see VAEConfig and TrainConfig; a resumed run keeps its own)",
+    )
+    parser.add_argument(
+        "--epochs", type=int, default=None, help="epochs in all (overrides the config)"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _plots(out: Path, run: dict) -> None:
+    from ..viz import plot_learning_curve
+
+    plot_learning_curve(run["history"], out / "learning_curve.png")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.epochs is not None and args.epochs < 1:
+        raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from ..inference import load_config, load_run, train
+    from ..viz import plot_learned_prior
+
+    model_config = train_config = None
+    if args.config is not None:
+        model_config, train_config = load_config(args.config)
+    resumed = (out / "run.json").is_file()
+    if resumed:
+        print(f"resuming the run in {out}")
+    info = train(
+        args.data,
+        out,
+        model_config=model_config,
+        train_config=train_config,
+        epochs=args.epochs,
+        progress=not args.quiet,
+        on_epoch=_plots,
+    )
+    run = load_run(out)
+    scenario = run.scenario
+    key = jax.random.PRNGKey(0)
+    learned = run.model.sample_prior(4000, key=key)
+    if scenario.hidden_prior is not None:
+        k = jax.random.split(jax.random.PRNGKey(1), 4000)
+        true = jax.vmap(lambda kk: scenario.hidden_prior.sample(key=kk))(k)
+        plot_learned_prior(scenario, learned, true, out / "prior.png")
+    last = info["history"][-1]
+    print(
+        f"{out}: {last['epoch']} epochs, validation -ELBO {last['val_loss']:.3f} (best at "
+        f"epoch {run.best_epoch}), failed solves {100 * last['train_failed_fraction']:.2f}% "
+        f"(train), {info['wall_s'] / 60:.1f} min of training; learning_curve.png, prior.png"
+    )
+    return 0
