@@ -1,5 +1,33 @@
-"""Test configuration shared by all test modules: float64 JAX."""
+"""Test configuration shared by all test modules: float64 JAX, and the toy-line fixtures
+of the inference and CLI tests (a small dataset and a short training run on it)."""
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+import pytest  # noqa: E402
+from _toy import ToyLine  # noqa: E402
+
+from inverse_games.data import generate_dataset  # noqa: E402
+from inverse_games.inference import TrainConfig, VAEConfig, train  # noqa: E402
+
+# The dataset's observation noise is the likelihood's: the observation identifies the goal.
+NOISE = 0.05
+SMALL = VAEConfig(latent_dim=2, encoder_widths=(32,), decoder_widths=(32,), likelihood_noise=NOISE)
+FAST = TrainConfig(
+    epochs=4, batch_size=16, learning_rate=1e-2, val_windows=0, seed=3, keep_models=True
+)
+
+
+@pytest.fixture(scope="session")
+def toy_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("toy") / "data"
+    generate_dataset(ToyLine(), out, episodes=40, seed=1, observation_noise=NOISE, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def toy_run(toy_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("toy") / "run"
+    train(toy_dataset, out, model_config=SMALL, train_config=FAST, progress=False)
+    return out

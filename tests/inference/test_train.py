@@ -170,3 +170,28 @@ def test_config_errors_name_the_key(tmp_path):
     with pytest.raises(ConfigError, match="schedule: must be 'cosine' or 'constant'"):
         load_config(json_path)
     assert config_from_dict({}) == (VAEConfig(), TrainConfig())
+
+
+def test_optimizer_equals_optax_adam_with_the_schedule():
+    """Our step (clip, Adam scaling, host-evaluated learning rate) is optax's
+    `chain(clip, adam(cosine_decay_schedule))`, step by step."""
+    import optax
+
+    from inverse_games.inference._train import build_optimizer, learning_rate
+
+    config = TrainConfig(epochs=2, learning_rate=1e-2, final_lr_fraction=0.1, clip_value=0.5)
+    spe = 5
+    reference = optax.chain(
+        optax.clip(0.5), optax.adam(optax.cosine_decay_schedule(1e-2, 10, alpha=0.1))
+    )
+    ours = build_optimizer(0.5)
+    x_ref = x_ours = jnp.array([1.0, -2.0, 3.0])
+    s_ref, s_ours = reference.init(x_ref), ours.init(x_ours)
+    for step in range(12):
+        g_ref, g_ours = 2 * x_ref, 2 * x_ours
+        u, s_ref = reference.update(g_ref, s_ref)
+        x_ref = x_ref + u
+        u, s_ours = ours.update(g_ours, s_ours)
+        x_ours = x_ours - learning_rate(config, spe, step) * u
+        assert np.allclose(x_ref, x_ours, rtol=1e-12, atol=1e-14), step
+    assert learning_rate(eqx.tree_at(lambda c: c.schedule, config, "constant"), spe, 7) == 1e-2

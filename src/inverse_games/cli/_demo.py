@@ -2,7 +2,9 @@
 
 Now: (1) solve the intersection game for a left-turning and a straight-going opponent and
 draw both equilibria; (2) simulate a small receding-horizon dataset, write it in the
-dataset format, and animate one episode with both agents' plans.
+dataset format, and animate one episode with both agents' plans; (3) the belief: the
+pretrained structured VAE's posterior along a left-turn episode of that dataset and its
+learned prior; (4) a short training of a fresh VAE on the demo dataset.
 """
 
 from __future__ import annotations
@@ -33,6 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=8,
         help="episodes in the demo dataset (default 8; 0 skips the dataset part)",
+    )
+    parser.add_argument(
+        "--train-epochs",
+        type=int,
+        default=1,
+        help="epochs of the short VAE training on the demo dataset (default 1; 0 skips it)",
     )
     parser.add_argument(
         "--collision",
@@ -124,8 +132,14 @@ def run(args: argparse.Namespace) -> int:
             json.dumps(dict(ego_y=ego_y, collision=config.collision, solves=summary), indent=2)
         )
     print(f"  wrote {png} and {out / 'summary.json'}")
+    if args.train_epochs < 0:
+        raise ValueError(f"--train-epochs must be >= 0, got {args.train_epochs}")
     if args.episodes > 0:
         _dataset_part(config, out, args.episodes)
+        if config.collision == "soft":  # the pretrained model knows the paper's game
+            _belief_part(config, out)
+        if args.train_epochs > 0:
+            _training_part(out, args.train_epochs)
     return 0
 
 
@@ -169,3 +183,82 @@ def _dataset_part(config, out: Path, episodes: int) -> None:
     )
     prior = plot_goal_prior(config, eps["truth"], out / "dataset_goals.png")
     print(f"  wrote {gif}, {png} and {prior}")
+
+
+def _belief_part(config, out: Path) -> None:
+    import jax
+    import numpy as np
+
+    from ..data import load_dataset
+    from ..inference import load_windows, pretrained
+    from ..viz import plot_learned_prior, plot_posterior_snapshots
+
+    run = pretrained("intersection")
+    data = load_dataset(out / "dataset")
+    windows = load_windows(data, "all", skip_failed=False)
+    prior = config.goal_prior
+    left = [e for e in np.unique(windows.episode) if windows.truth[windows.episode == e][0][0] > 0]
+    e = int(left[0]) if left else int(windows.episode[0])
+    mine = np.nonzero(windows.episode == e)[0]
+    by_start = {int(windows.start[i]): i for i in mine}
+    steps = [k for k in (0, 15, 30, 45) if k in by_start]
+    sample = jax.jit(lambda y, k: run.model.sample_posterior(y, 1000, key=k))
+    key = jax.random.PRNGKey(0)
+    sample(windows.observations[mine[0]], key).block_until_ready()
+    t0 = time.perf_counter()
+    samples = [np.asarray(sample(windows.observations[by_start[k]], key)) for k in steps]
+    ms = 1e3 * (time.perf_counter() - t0) / len(steps)
+    states = data.episodes("all")
+    row = int(np.nonzero(states["episode"] == e)[0][0])
+    png = plot_posterior_snapshots(
+        config,
+        states["states"][row],
+        [k + config.horizon for k in steps],
+        samples,
+        windows.truth[mine[0]],
+        out / "posterior.png",
+        window=config.horizon,
+    )
+    keys = jax.random.split(jax.random.PRNGKey(1), 4000)
+    true = jax.vmap(lambda k: prior.sample(key=k))(keys)
+    learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(2))
+    prior_png = plot_learned_prior(config, learned, true, out / "learned_prior.png")
+    left_mass = [
+        float(np.mean(s[:, 0] > 0.5 * (prior.means[0][0] + prior.means[1][0]))) for s in samples
+    ]
+    print(
+        f"  belief (pretrained VAE, epoch {run.best_epoch}): 1000 posterior samples in "
+        f"{ms:.2f} ms (no game solve); episode {e} (true goal "
+        f"{np.round(windows.truth[mine[0]], 2)}): posterior mass on the left turn "
+        + ", ".join(f"{m:.2f}" for m in left_mass)
+        + f" at steps {[k + config.horizon for k in steps]}"
+    )
+    print(f"  wrote {png} and {prior_png}")
+
+
+def _training_part(out: Path, epochs: int) -> None:
+    from ..data import load_dataset
+    from ..inference import TrainConfig, load_windows, train
+    from ..viz import plot_learning_curve
+
+    data = load_dataset(out / "dataset")
+    config = TrainConfig(epochs=epochs, val_windows=0)
+    n_train = len(load_windows(data, "train"))
+    if n_train < config.batch_size:
+        print(f"  (training skipped: {n_train} training windows, fewer than a batch)")
+        return
+    folder = out / "vae-run"
+    if (folder / "run.json").is_file():  # a previous demo's run: start afresh
+        import shutil
+
+        shutil.rmtree(folder)
+    print(f"  training a structured VAE on the demo dataset ({epochs} epoch(s)) into {folder}")
+    t0 = time.perf_counter()
+    run = train(data, folder, train_config=config, epochs=epochs)
+    png = plot_learning_curve(run["history"], folder / "learning_curve.png")
+    last = run["history"][-1]
+    print(
+        f"  trained {last['epoch']} epoch(s) in {time.perf_counter() - t0:.1f} s (with "
+        f"compilation): validation -ELBO {last['val_loss']:.2f}, failed solves "
+        f"{100 * last['train_failed_fraction']:.1f}%; wrote {png}"
+    )

@@ -98,4 +98,14 @@ def run(args: argparse.Namespace) -> int:
     )
     split = "validation" if episode in val else "training"
     print(f"{out}: posterior snapshots of {split} episode {episode} at window starts {steps}")
+    mixture = run.scenario.hidden_prior
+    if mixture is not None:
+        from ..viz import plot_learned_prior
+
+        keys = jax.random.split(jax.random.PRNGKey(1), args.samples)
+        true = jax.vmap(lambda k: mixture.sample(key=k))(keys)
+        learned = run.model.sample_prior(args.samples, key=jax.random.PRNGKey(2))
+        prior = out.with_name(out.stem + "-prior.png")
+        plot_learned_prior(run.scenario, learned, true, prior)
+        print(f"{prior}: the learned prior against the true mixture")
     return 0

@@ -4,18 +4,40 @@ Encoder `q(z | y)`, prior `N(0, I)`, decoder `z -> theta` into the scenario's bo
 hidden parameters, and a game-informed likelihood (solve the game with `theta`, observe
 the equilibrium). `train` fits it through the differentiable solver; `load_run` opens a
 trained run whose `model.sample_posterior(y, n, key=...)` samples the posterior with no
-game solve.
+game solve. `reference_posteriors` computes exact grid posteriors (true prior x game
+likelihood) to measure learned ones against (`energy_distance`, `mode_mass`).
 """
 
 from ._checkpoint import RunError
 from ._config import ConfigError, TrainConfig, VAEConfig, config_from_dict, load_config
 from ._data import Windows, check_dataset, load_windows
 from ._elbo import Batch, GameObservationModel, LossTerms, negative_elbo
+from ._metrics import MixtureModes, energy_distance, mixture_modes, mode_mass
 from ._model import MLP, StructuredVAE, gaussian_kl
-from ._run import TrainedRun, load_run
+from ._reference import (
+    GridPosterior,
+    ReferenceCacheError,
+    ReferencePosteriors,
+    grid_log_likelihood,
+    grid_points,
+    log_prior_density,
+    reference_posteriors,
+)
+from ._run import TrainedRun, load_run, pretrained
 from ._train import train
 
 __all__ = [
+    "GridPosterior",
+    "MixtureModes",
+    "ReferenceCacheError",
+    "ReferencePosteriors",
+    "energy_distance",
+    "grid_log_likelihood",
+    "grid_points",
+    "log_prior_density",
+    "mixture_modes",
+    "mode_mass",
+    "reference_posteriors",
     "MLP",
     "Batch",
     "ConfigError",
@@ -34,5 +56,6 @@ __all__ = [
     "load_run",
     "load_windows",
     "negative_elbo",
+    "pretrained",
     "train",
 ]

@@ -83,3 +83,21 @@ def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
         entry = {"file": f"models/model-{epoch:05d}.eqx", "sha256": done[epoch]["model_sha256"]}
     model = read_leaves(folder / entry["file"], like, digest=entry["sha256"], what="model")
     return TrainedRun(folder, info, scenario, model, model_config, train_config)
+
+
+PRETRAINED = ("intersection",)
+
+
+def pretrained(name: str = "intersection") -> TrainedRun:
+    """A trained run shipped with the package (model and `run.json` only, no checkpoint).
+
+    `"intersection"`: the default model (`VAEConfig()`) trained by `inverse-games train`
+    on the paper's 700-episode intersection dataset (`inverse-games generate --episodes
+    700 --seed 0`) with bench/configs/vae_intersection.toml (12 epochs); the model of
+    the best validation epoch. bench/vae.py measures it against exact posteriors.
+    """
+    if name not in PRETRAINED:
+        raise ValueError(f"no pretrained run {name!r} (available: {list(PRETRAINED)})")
+    from importlib.resources import files
+
+    return load_run(Path(str(files("inverse_games.inference") / "pretrained" / name)))

@@ -17,6 +17,7 @@ solve from zeros (bench/vae.py measures the iterations this saves).
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -57,13 +58,16 @@ def _loss(nets, model, batch, observation_model, key, kl_weight):
 
 
 @eqx.filter_jit
-def _train_step(model, opt_state, batch, key, observation_model, optimizer, kl_weight):
-    # Only the networks are trained: the normaliser and the box are data.
+def _train_step(model, opt_state, batch, key, lr, observation_model, optimizer, kl_weight):
+    # Only the networks are trained: the normaliser and the box are data. The learning
+    # rate is an argument (the schedule is evaluated on the host), so that one compiled
+    # step serves every schedule and run length.
     nets = (model.encoder, model.decoder)
     (loss, terms), grads = eqx.filter_value_and_grad(_loss, has_aux=True)(
         nets, model, batch, observation_model, key, kl_weight
     )
     updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(nets, eqx.is_inexact_array))
+    updates = jax.tree_util.tree_map(lambda u: -lr * u, updates)
     model = _replace_nets(model, eqx.apply_updates(nets, updates))
     return model, opt_state, loss, terms
 
@@ -73,17 +77,30 @@ def _eval_step(model, batch, key, observation_model, kl_weight):
     return negative_elbo(model, batch, observation_model, key=key, kl_weight=kl_weight)
 
 
+def _unit_step(count):
+    return 1.0
+
+
 @functools.lru_cache(maxsize=16)
-def build_optimizer(config: TrainConfig, steps_per_epoch: int) -> optax.GradientTransformation:
-    """Element-wise clipping, then Adam with the configured schedule. Cached: the same
-    object for the same settings, so that compiled training steps are reused."""
-    if config.schedule == "cosine":
-        lr = optax.cosine_decay_schedule(
-            config.learning_rate, config.epochs * steps_per_epoch, alpha=config.final_lr_fraction
-        )
-    else:
-        lr = config.learning_rate
-    return optax.chain(optax.clip(config.clip_value), optax.adam(lr))
+def build_optimizer(clip_value: float) -> optax.GradientTransformation:
+    """Element-wise clipping, then Adam's scaling; the step is then multiplied by
+    `-learning_rate(...)` (so the state has the layout of `optax.adam` with a schedule).
+    Cached: the same object for the same clip value, so compiled steps are reused."""
+    return optax.chain(
+        optax.clip(clip_value),
+        optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(_unit_step)),
+    )
+
+
+def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
+    """The learning rate of global step `step` (0-based): constant, or a cosine decay
+    from `learning_rate` to `final_lr_fraction * learning_rate` over the run."""
+    if config.schedule == "constant":
+        return config.learning_rate
+    total = config.epochs * steps_per_epoch
+    t = min(step, total) / total
+    alpha = config.final_lr_fraction
+    return config.learning_rate * ((1 - alpha) * 0.5 * (1 + math.cos(math.pi * t)) + alpha)
 
 
 def observation_model(scenario, model_config: VAEConfig, train_config: TrainConfig, obs_std):
@@ -268,7 +285,7 @@ def train(
         _check_resume(run, dataset, model_config, train_config)
     setup = _setup(dataset, model_config, train_config)
     steps_per_epoch = len(setup.train_windows) // train_config.batch_size
-    optimizer = build_optimizer(train_config, steps_per_epoch)
+    optimizer = build_optimizer(train_config.clip_value)
     model = _initial_model(setup)
     opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
     dtype = jnp.result_type(float)
@@ -322,11 +339,19 @@ def train(
                 idx = perm[step * train_config.batch_size : (step + 1) * train_config.batch_size]
                 batch, full = _batch(setup.train_windows, idx, train_cache, train_config.batch_size)
                 key = jax.random.fold_in(jax.random.fold_in(base, epoch + 1), step)
+                lr = learning_rate(train_config, steps_per_epoch, epoch * steps_per_epoch + step)
                 model, opt_state, loss, terms = _train_step(
-                    model, opt_state, batch, key, obs_model, optimizer, train_config.kl_weight
+                    model,
+                    opt_state,
+                    batch,
+                    key,
+                    jnp.asarray(lr, dtype),
+                    obs_model,
+                    optimizer,
+                    train_config.kl_weight,
                 )
                 if not np.isfinite(float(loss)):
-                    raise FloatingPointError(
+                    raise ValueError(
                         f"non-finite loss at epoch {epoch + 1}, step {step}; lower "
                         "[train] learning_rate or clip_value"
                     )
@@ -360,7 +385,9 @@ def train(
                 _accumulate(val_sums, loss, terms, valid)
             epoch_s = time.perf_counter() - t0
             entry = {"epoch": epoch + 1, **_summary(sums, "train"), **_summary(val_sums, "val")}
-            entry["learning_rate"] = _learning_rate(train_config, steps_per_epoch, epoch + 1)
+            entry["learning_rate"] = learning_rate(
+                train_config, steps_per_epoch, (epoch + 1) * steps_per_epoch - 1
+            )
             entry["epoch_s"] = epoch_s
             run["wall_s"] = run.get("wall_s", 0.0) + epoch_s
             entry["wall_s"] = run["wall_s"]
@@ -395,12 +422,3 @@ def train(
 
 class _StopRequested(Exception):
     """`max_steps` reached: checkpoint and return."""
-
-
-def _learning_rate(config: TrainConfig, steps_per_epoch: int, epoch: int) -> float:
-    if config.schedule == "constant":
-        return config.learning_rate
-    schedule = optax.cosine_decay_schedule(
-        config.learning_rate, config.epochs * steps_per_epoch, alpha=config.final_lr_fraction
-    )
-    return float(schedule(epoch * steps_per_epoch))

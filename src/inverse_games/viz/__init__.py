@@ -1,6 +1,7 @@
 """Pictures: roads, trajectories, equilibria, episodes, priors and learned beliefs."""
 
 from ._belief import (
+    plot_densities_1d,
     plot_learned_prior,
     plot_learning_curve,
     plot_likelihood_landscape,
@@ -12,6 +13,7 @@ from ._intersection import draw_road, plot_equilibria
 __all__ = [
     "animate_episode",
     "draw_road",
+    "plot_densities_1d",
     "plot_episode",
     "plot_equilibria",
     "plot_goal_prior",

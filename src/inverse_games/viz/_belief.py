@@ -233,3 +233,36 @@ def plot_likelihood_landscape(
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     return _save(fig, path, dpi=110)
+
+
+def plot_densities_1d(
+    panels: Sequence[dict], path: str | os.PathLike, *, xlabel: str, range_: tuple[float, float]
+) -> Path:
+    """Side-by-side 1-D densities: each panel a dict with `title`, `samples` `(n,)` (a
+    histogram), optional `curve` `(x, density)` with `curve_label`, optional `truth`
+    (a dashed line) and optional `note` (text in the corner)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.2), squeeze=False)
+    bins = np.linspace(*range_, 61)
+    for ax, p in zip(axes[0], panels, strict=True):
+        ax.hist(
+            np.asarray(p["samples"]).ravel(),
+            bins=bins,
+            density=True,
+            color=SAMPLE_COLOUR,
+            alpha=0.6,
+            label=p.get("samples_label", "samples"),
+        )
+        if p.get("curve") is not None:
+            x, density = p["curve"]
+            ax.plot(x, density, "k-", lw=1.4, label=p.get("curve_label", "exact"))
+        if p.get("truth") is not None:
+            ax.axvline(float(p["truth"]), color="r", ls="--", lw=1.2, label="truth")
+        if p.get("note"):
+            ax.text(0.02, 0.97, p["note"], transform=ax.transAxes, va="top", fontsize=7)
+        ax.set_xlim(*range_)
+        ax.set_xlabel(xlabel)
+        ax.set_title(p["title"], fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0][0].set_ylabel("density")
+    fig.tight_layout()
+    return _save(fig, path, dpi=110)

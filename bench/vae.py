@@ -1,0 +1,338 @@
+"""Structured-VAE benchmark on the paper's 700-episode intersection dataset.
+
+Writes bench/results/vae.json with
+- train_to_plateau_min: whole-process wall minutes of `inverse-games train` (default
+  model and schedule, bench/configs/vae_intersection.toml) until the validation loss has
+  closed 99% of the gap between its first-epoch value and the best value of the run;
+  `plateau_check` says whether the run was long enough (its last 20% of epochs improve
+  the best value by less than 0.5%). The model of that epoch is the one evaluated below.
+- posterior_1000_ms: 1000 posterior samples for one window (encoder once, decoder 1000
+  times, jitted), median of 200 calls after warm-up.
+- train_step_ms: one training step at batch 128 (solves, gradients, Adam), median over
+  batches, with the warm-start cache of the finished run and from zeros; the mean Newton
+  iterations of each.
+- failed_solve_fraction: training solves that did not converge (masked), over the run and
+  at the plateau epoch.
+- posterior quality over `--windows` held-out windows against the exact Bayesian
+  posterior (true prior x the game likelihood on a `--grid`^2 grid of goals,
+  `reference_posteriors`, cached next to the dataset): `posterior_energy_distance` (mean
+  over windows; also the prior's, for scale), `true_mode_mass_abs_error` (mean |learned -
+  exact| mass on the true goal's mode), `prior_mode_weights` / means of the learned
+  prior against the true mixture.
+Figures go to docs/img/.
+
+Usage: python bench/vae.py [--data DIR] [--run DIR] [--windows 100] [--grid 64]
+(the dataset and the run are made if missing: about 1.5 min and 25-30 min on 2 cores; the
+reference about 15 s per window).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from inverse_games._io import atomic_path  # noqa: E402
+from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
+from inverse_games.inference import load_run, load_windows  # noqa: E402
+from inverse_games.inference._checkpoint import read_leaves  # noqa: E402
+from inverse_games.inference._metrics import energy_distance, mixture_modes  # noqa: E402
+from inverse_games.inference._reference import reference_posteriors  # noqa: E402
+from inverse_games.inference._train import (  # noqa: E402
+    _batch,
+    _train_step,
+    build_optimizer,
+    learning_rate,
+    observation_model,
+)
+from inverse_games.scenarios import Intersection  # noqa: E402
+
+HERE = Path(__file__).parent
+RESULTS = HERE / "results"
+IMG = HERE.parent / "docs" / "img"
+CONFIG = HERE / "configs" / "vae_intersection.toml"
+
+
+def ensure_dataset(folder: Path) -> None:
+    if (folder / "manifest.json").is_file():
+        return
+    print(f"generating the 700-episode dataset in {folder}")
+    generate_dataset(Intersection(), folder, episodes=700, seed=0, workers=2)
+
+
+def ensure_run(data: Path, run: Path) -> dict:
+    """Train with the command (whole process timed) unless the run is already there."""
+    timing = run / "bench_timing.json"
+    if timing.is_file():
+        return json.loads(timing.read_text())
+    cmd = ["inverse-games", "train", "--data", str(data), "--out", str(run)]
+    cmd += ["--config", str(CONFIG), "--quiet"]
+    print("running", " ".join(cmd))
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    out = {"process_s": time.perf_counter() - t0}
+    timing.write_text(json.dumps(out))
+    return out
+
+
+def plateau(history: list[dict], process_s: float) -> dict:
+    """The issue's plateau rule on the validation loss."""
+    val = np.array([h["val_loss"] for h in history])
+    wall = np.array([h["wall_s"] for h in history])
+    best = np.minimum.accumulate(val)
+    gap = val[0] - best[-1]
+    reached = int(np.nonzero(val <= best[-1] + 0.01 * gap)[0][0])
+    tail = max(1, int(np.ceil(0.2 * len(val))))
+    before = best[-tail - 1]
+    improvement = (before - best[-1]) / abs(before)
+    overhead = process_s - wall[-1]  # start-up, data loading, final plots
+    return {
+        "epoch": reached + 1,
+        "epochs_run": len(val),
+        "minutes": (overhead + wall[reached]) / 60,
+        "first_val_loss": float(val[0]),
+        "best_val_loss": float(best[-1]),
+        "last_20pct_improvement": float(improvement),
+        "plateau_check": bool(improvement < 0.005),
+        "process_overhead_s": float(overhead),
+    }
+
+
+def time_posterior(model, y) -> float:
+    sample = eqx.filter_jit(lambda m, y, k: m.sample_posterior(y, 1000, key=k))
+    key = jax.random.PRNGKey(0)
+    sample(model, y, key).block_until_ready()
+    times = []
+    for i in range(200):
+        k = jax.random.fold_in(key, i)
+        t0 = time.perf_counter()
+        sample(model, y, k).block_until_ready()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def time_train_steps(run_dir: Path, run, dataset) -> dict:
+    """Steps from the finished run's state, with its warm-start cache and from zeros."""
+    from inverse_games.inference._train import _initial_model, _setup
+
+    setup = _setup(dataset, run.model_config, run.train_config)
+    spe = len(setup.train_windows) // run.train_config.batch_size
+    optimizer = build_optimizer(run.train_config.clip_value)
+    model = _initial_model(setup)
+    opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
+    dtype = jnp.result_type(float)
+    caches = (
+        jnp.zeros((len(setup.train_windows), setup.n_z), dtype),
+        jnp.zeros((len(setup.val_windows), setup.n_z), dtype),
+    )
+    ck = run.info["checkpoint"]
+    model, opt_state, cache, _ = read_leaves(
+        run_dir / ck["file"], (model, opt_state, *caches), digest=ck["sha256"], what="checkpoint"
+    )
+    cache = np.asarray(cache)
+    obs_model = observation_model(setup.scenario, run.model_config, run.train_config, model.obs_std)
+    rng = np.random.default_rng(0)
+    lr = jnp.asarray(learning_rate(run.train_config, spe, run.train_config.epochs * spe), dtype)
+    out = {}
+    for name, c in (("warm", cache), ("cold", np.zeros_like(cache))):
+        times, iters, fails = [], [], []
+        for rep in range(16):
+            idx = rng.permutation(len(setup.train_windows))[: run.train_config.batch_size]
+            batch, _ = _batch(setup.train_windows, idx, c, run.train_config.batch_size)
+            t0 = time.perf_counter()
+            _, _, loss, terms = _train_step(
+                model, opt_state, batch, jax.random.PRNGKey(rep), lr, obs_model, optimizer, 1.0
+            )
+            loss.block_until_ready()
+            if rep:  # the first one compiles
+                times.append(time.perf_counter() - t0)
+                iters.append(float(np.mean(terms.iterations)))
+                fails.append(float(np.mean(~np.asarray(terms.converged))))
+        out[name] = {
+            "ms": 1e3 * float(np.median(times)),
+            "iterations_mean": float(np.mean(iters)),
+            "failed_fraction": float(np.mean(fails)),
+        }
+    return out
+
+
+def quality(run, dataset, n_windows: int, grid: int, cache: Path) -> dict:
+    scenario = run.scenario
+    mixture = scenario.hidden_prior
+    val = load_windows(dataset, "val")
+    rng = np.random.default_rng(0)
+    chosen = val.take(np.sort(rng.choice(len(val), n_windows, replace=False)))
+    obs_model = observation_model(scenario, run.model_config, run.train_config, run.model.obs_std)
+    ref = reference_posteriors(
+        obs_model, run.model.obs_std, chosen, mixture, size=grid, cache=cache
+    )
+    key = jax.random.PRNGKey(1)
+    prior_samples = np.asarray(
+        jax.vmap(lambda k: mixture.sample(key=k))(jax.random.split(key, 1000))
+    )
+    ed, ed_prior, mass_err, masses = [], [], [], []
+    true_comp = [int(mixture.component(jnp.asarray(t))) for t in chosen.truth]
+    for i in range(len(chosen)):
+        post = ref.posterior(i)
+        k1, k2 = jax.random.split(jax.random.fold_in(key, i))
+        exact = np.asarray(post.sample(1000, key=k1))
+        learned = np.asarray(run.model.sample_posterior(chosen.observations[i], 1000, key=k2))
+        ed.append(energy_distance(learned, exact))
+        ed_prior.append(energy_distance(prior_samples, exact))
+        comp = np.asarray(jax.vmap(mixture.component)(jnp.asarray(learned)))
+        m_learned = float(np.mean(comp == true_comp[i]))
+        cells = np.asarray(jax.vmap(mixture.component)(jnp.asarray(post.points)))
+        m_exact = float(np.sum(np.asarray(post.probabilities)[cells == true_comp[i]]))
+        mass_err.append(abs(m_learned - m_exact))
+        masses.append((m_learned, m_exact))
+    learned_prior = np.asarray(run.model.sample_prior(20000, key=jax.random.PRNGKey(2)))
+    modes = mixture_modes(learned_prior, mixture)
+    return (
+        {
+            "windows": len(chosen),
+            "grid": grid,
+            "reference_failed_solve_fraction": float(np.sum(ref.failed) / ref.log_likelihood.size),
+            "posterior_energy_distance": float(np.mean(ed)),
+            "posterior_energy_distance_median": float(np.median(ed)),
+            "prior_energy_distance_to_exact": float(np.mean(ed_prior)),
+            "true_mode_mass_abs_error": float(np.mean(mass_err)),
+            "true_mode_mass_abs_error_p90": float(np.quantile(mass_err, 0.9)),
+            "true_mode_mass_mean_learned_exact": [
+                float(np.mean([m[0] for m in masses])),
+                float(np.mean([m[1] for m in masses])),
+            ],
+            "prior_mode_weights": [float(w) for w in modes.weights],
+            "prior_mode_means": [[float(v) for v in m] for m in modes.means],
+            "true_mode_weights": list(mixture.weights),
+            "true_mode_means": [list(m) for m in mixture.means],
+            "mode_names": list(mixture.names),
+        },
+        chosen,
+        ref,
+    )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--data", type=Path, default=HERE / "data" / "intersection-700")
+    parser.add_argument("--run", type=Path, default=HERE / "data" / "vae-intersection")
+    parser.add_argument("--windows", type=int, default=100)
+    parser.add_argument("--grid", type=int, default=64)
+    args = parser.parse_args()
+    sys.path.insert(0, str(HERE))
+    from solver import machine
+
+    ensure_dataset(args.data)
+    timing = ensure_run(args.data, args.run)
+    dataset = load_dataset(args.data)
+    final = load_run(args.run)
+    history = final.history
+    p = plateau(history, timing["process_s"])
+    run = load_run(args.run, epoch=p["epoch"])
+    print(f"plateau: epoch {p['epoch']} of {p['epochs_run']}, {p['minutes']:.1f} min")
+    y = jnp.asarray(load_windows(dataset, "val").observations[0])
+    post_ms = time_posterior(run.model, y)
+    print(f"posterior_1000_ms {post_ms:.3f}")
+    steps = time_train_steps(args.run, final, dataset)
+    print(f"train_step_ms {steps}")
+    q, chosen, ref = quality(
+        run, dataset, args.windows, args.grid, args.data / f"reference-{args.grid}.npz"
+    )
+    print(json.dumps(q, indent=1))
+    failed = np.array([h["train_failed_fraction"] for h in history])
+    result = {
+        "machine": machine(),
+        "dataset": str(args.data),
+        "train_to_plateau_min": p["minutes"],
+        "plateau": p,
+        "posterior_1000_ms": post_ms,
+        "train_step_ms": {k: v["ms"] for k, v in steps.items()},
+        "train_step": steps,
+        "warm_start_iterations_saved": 1
+        - steps["warm"]["iterations_mean"] / steps["cold"]["iterations_mean"],
+        "epoch_iterations_mean": [h["train_iterations_mean"] for h in history],
+        "epoch_s": [h["epoch_s"] for h in history],
+        "failed_solve_fraction": float(np.mean(failed)),
+        "failed_solve_fraction_at_plateau": float(failed[p["epoch"] - 1]),
+        **q,
+    }
+    RESULTS.mkdir(exist_ok=True)
+    with atomic_path(RESULTS / "vae.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    figures(run, final, dataset, chosen, ref)
+    print(f"wrote {RESULTS / 'vae.json'}")
+    return 0
+
+
+def figures(run, final, dataset, chosen, ref) -> None:
+    from inverse_games.viz import (
+        plot_learned_prior,
+        plot_learning_curve,
+        plot_likelihood_landscape,
+        plot_posterior_snapshots,
+    )
+
+    IMG.mkdir(parents=True, exist_ok=True)
+    scenario = run.scenario
+    mixture = scenario.hidden_prior
+    plot_learning_curve(final.history, IMG / "vae_learning_curve.png")
+    true = jax.vmap(lambda k: mixture.sample(key=k))(jax.random.split(jax.random.PRNGKey(3), 4000))
+    learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(4))
+    plot_learned_prior(scenario, learned, true, IMG / "vae_prior.png")
+    # Snapshots of the first left-turn validation episode.
+    windows = load_windows(dataset, "val", skip_failed=False)
+    left = [
+        e
+        for e in np.unique(windows.episode)
+        if mixture.component(jnp.asarray(windows.truth[windows.episode == e][0])) == 0
+    ]
+    e = int(left[0])
+    rows = {
+        int(s): i
+        for i, s in zip(
+            np.nonzero(windows.episode == e)[0], windows.start[windows.episode == e], strict=True
+        )
+    }
+    steps = [0, 15, 30, 45]
+    samples = [
+        np.asarray(
+            run.model.sample_posterior(
+                windows.observations[rows[k]], 1000, key=jax.random.PRNGKey(k)
+            )
+        )
+        for k in steps
+    ]
+    eps = dataset.episodes("val")
+    idx = int(np.nonzero(eps["episode"] == e)[0][0])
+    plot_posterior_snapshots(
+        scenario,
+        eps["states"][idx],
+        [k + scenario.horizon for k in steps],
+        samples,
+        windows.truth[rows[0]],
+        IMG / "vae_posterior.png",
+        window=scenario.horizon,
+    )
+    # Likelihood landscape of the first reference window.
+    plot_likelihood_landscape(
+        scenario,
+        ref.points,
+        ref.shape,
+        -ref.log_likelihood[0],
+        chosen.truth[0],
+        IMG / "vae_likelihood.png",
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,471 @@
+"""Exact Bayesian reference posteriors over the hidden game parameters, on a grid.
+
+For one window (raw observation `y`, initial state `x0`, known parameters) the posterior
+over the hidden parameter `theta` `(d,)` is
+
+    p(theta | y)  ∝  p(theta) exp(-0.5 sum(((y - y_hat(theta)) / std_train)^2 / v)),
+
+with `y_hat(theta)` the observed equilibrium (`GameObservationModel.predict`), the very
+likelihood the VAE is trained with (`negative_elbo`, same dropped constant), and `p` the
+scenario's true prior (`hidden_prior`, a `GoalMixture`). For `d = 1` or `2` it is computed
+by brute force on a regular grid of cell centres over the prior's box, one game solve per
+cell: the only approximation is the grid (the density is taken constant on each cell).
+Learned posteriors are compared with it by the sample metrics of `_metrics.py`.
+
+Solves are batched and warm-started along the grid, because neighbouring goals have
+nearby equilibria (a few Newton steps apart): in 2-D one grid column per batched solve
+(all points along axis 1 for one axis-0 value), each member started from its neighbour's
+equilibrium in the previous column; in 1-D the grid is cut into strided chunks (chunk `c`
+holds points `c, c + C, c + 2C, ...`) so that each member's predecessor is again its grid
+neighbour. The first column or chunk starts from zeros. Every batched solve has the same
+width (padded) and is one `eqx.filter_jit` call: one compilation per width (and scenario),
+whatever the grid's length or the window.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
+
+from .._io import atomic_path
+from ..scenarios import GoalMixture
+from ._elbo import Batch, GameObservationModel
+
+CACHE_VERSION = 1
+
+
+class ReferenceCacheError(ValueError):
+    """A reference cache file that belongs to other settings, or cannot be read."""
+
+
+# ---- the grid ----------------------------------------------------------------------------
+def _grid(box, size) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    lower, upper = (np.asarray(b, dtype=np.float64).reshape(-1) for b in box)
+    d = lower.shape[0]
+    if d not in (1, 2) or upper.shape != (d,) or not np.all(lower < upper):
+        raise ValueError(f"grid: need a 1-D or 2-D box with lower < upper, got {box}")
+    shape = (int(size),) * d if np.ndim(size) == 0 else tuple(int(s) for s in size)
+    if len(shape) != d or min(shape) < 1:
+        raise ValueError(f"grid: size {size} does not give a positive size per axis of {d}")
+    widths = (upper - lower) / np.asarray(shape)
+    axes = [lower[i] + widths[i] * (np.arange(shape[i]) + 0.5) for i in range(d)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1), widths, shape
+
+
+def grid_points(box, size: int | Sequence[int]) -> tuple[Float[np.ndarray, "G d"], float]:
+    """Cell centres of a regular grid over `box = (lower, upper)` (`d = 1` or `2` numbers
+    each) with `size` cells per axis (an int, or one per axis), and the cell volume.
+
+    Returns `points` `(G, d)`, `G = prod(size)`, in axis-0-major order (2-D: point
+    `i * size[1] + j` is `(x0[i], x1[j])`, so rows `i * size[1] : (i + 1) * size[1]` are
+    grid column `i`), and the volume `prod((upper - lower) / size)` (units of `theta`^d).
+    """
+    points, widths, _ = _grid(box, size)
+    return points, float(np.prod(widths))
+
+
+# ---- likelihood on the grid ----------------------------------------------------------------
+def _solve_order(shape: tuple[int, ...], width: int | None) -> np.ndarray:
+    """`(C, W)` flat grid indices of each batched solve (`G` marks padding); row `c + 1`'s
+    member `j` is the grid neighbour of row `c`'s member `j`."""
+    n = math.prod(shape)
+    if len(shape) == 2:
+        return np.arange(n).reshape(shape)
+    width = min(n, 32) if width is None else int(width)
+    calls = -(-n // width)
+    order = np.arange(width)[None, :] * calls + np.arange(calls)[:, None]
+    return np.where(order < n, order, n)
+
+
+@eqx.filter_jit
+def _column(observation_model, obs_std, y, x0, known, theta, warm):
+    """One batched solve of the grid points `theta` `(W, d)` from `warm` `(W, n_z)`: the
+    log-likelihoods `(W,)` (`-inf` where it failed), convergence `(W,)` and the next
+    column's warm starts (a failed member passes its own warm start on)."""
+    width = theta.shape[0]
+
+    def rows(a):
+        return jnp.broadcast_to(a, (width, *a.shape))
+
+    batch = Batch(rows(y), rows(x0), rows(known), warm, jnp.ones((width,), bool))
+    y_hat, sol = observation_model.predict(batch, theta)
+    ok = sol.converged & jnp.all(jnp.isfinite(y_hat), axis=1)
+    r = jnp.where(ok[:, None], (y - y_hat) / obs_std, 0.0)
+    ll = -0.5 * jnp.sum(r**2 * observation_model.inv_variance, axis=1)
+    return jnp.where(ok, ll, -jnp.inf), ok, jnp.where(ok[:, None], sol.mcp.z, warm)
+
+
+def grid_log_likelihood(
+    observation_model: GameObservationModel,
+    obs_std: Float[Array, " k"],
+    observation: Float[Array, " k"],
+    initial_state: Float[Array, " nx"],
+    known: Float[Array, " P"],
+    points: Float[Array, "G d"],
+    shape: Sequence[int],
+    *,
+    width: int | None = None,
+) -> tuple[Float[np.ndarray, " G"], int]:
+    """Log-likelihood of one window at every grid point, and how many solves failed.
+
+    Args:
+        observation_model: the game-informed likelihood (scenario, solver, `1 / v`).
+        obs_std: `(k,)` the normaliser's standard deviations (the model's `obs_std`).
+        observation, initial_state, known: the window (`(k,)`, `(nx,)`, `(P,)`).
+        points, shape: the grid of `grid_points` (`(G, d)`, axis-0-major) and its size
+            per axis (`(s,)` or `(s0, s1)`, `prod = G`).
+        width: 1-D only, the batch width of every solve (default `min(G, 32)`); in 2-D
+            it is the column length `s1`.
+
+    Returns:
+        `(G,)` values `-0.5 sum(((y - y_hat) / obs_std)^2 inv_variance)` (`-inf` where the
+        solve did not converge or predicted non-finite observations) and their count.
+    """
+    shape = tuple(int(s) for s in shape)
+    points = np.asarray(points, dtype=np.float64)
+    if points.shape != (math.prod(shape), len(shape)):
+        raise ValueError(f"grid_log_likelihood: points {points.shape} do not match {shape}")
+    dtype = jnp.result_type(float)
+    order = _solve_order(shape, width)
+    padded = np.concatenate([points, points[-1:]])  # padding repeats the last point
+    y, x0, kn = (jnp.asarray(a, dtype) for a in (observation, initial_state, known))
+    scenario = observation_model.scenario
+    n_z = observation_model.game.mcp_size(dtype, scenario.with_hidden(kn, padded[0]))
+    warm = jnp.zeros((order.shape[1], n_z), dtype)
+    obs_std = jnp.asarray(obs_std, dtype)
+    lls, oks = [], []
+    for idx in order:  # no host sync inside the loop: the calls queue up on the device
+        ll_c, ok_c, warm = _column(
+            observation_model, obs_std, y, x0, kn, jnp.asarray(padded[idx]), warm
+        )
+        lls.append(ll_c)
+        oks.append(ok_c)
+    ll, ok = np.asarray(jnp.stack(lls)), np.asarray(jnp.stack(oks))
+    flat, valid = order.ravel(), order.ravel() < len(points)
+    out = np.full(len(points), -np.inf)
+    out[flat[valid]] = ll.ravel()[valid]
+    return out, int(np.sum(~ok.ravel()[valid]))
+
+
+# ---- the prior -----------------------------------------------------------------------------
+@eqx.filter_jit
+def log_prior_density(mixture: GoalMixture, points: Float[Array, "G d"]) -> Float[Array, " G"]:
+    """Log-density of the prior mixture at `points` `(G, d)` (per unit `theta`^d).
+
+    This is the unclamped Gaussian mixture density, which is the prior's density inside
+    the box: `GoalMixture.sample` clamps to the box, which moves the mixture's mass
+    outside the box onto its boundary as a point mass the grid leaves out. That mass
+    (`clamped_mass`) is 4.3e-4 for the toy line, 1.0e-9 for the highway and 1.3e-3 for
+    the intersection (0.13%: each component's narrow axis is 3 std from the box edge).
+    """
+    x = jnp.asarray(points)[:, None, :]
+    mean, std = jnp.asarray(mixture.means), jnp.asarray(mixture.stds)
+    log_c = -0.5 * jnp.sum(((x - mean) / std) ** 2 + jnp.log(2 * jnp.pi * std**2), axis=-1)
+    return jax.nn.logsumexp(log_c + jnp.log(jnp.asarray(mixture.weights)), axis=1)
+
+
+def clamped_mass(mixture: GoalMixture) -> float:
+    """Probability that an unclamped mixture draw falls outside the box (the point mass
+    clamping puts on the boundary): `1 - sum_c w_c prod_i P(lo_i <= X_ci <= hi_i)`."""
+    inside = 0.0
+    for w, mean, std in zip(mixture.weights, mixture.means, mixture.stds, strict=True):
+        p = w
+        for m, s, lo, hi in zip(mean, std, *mixture.box, strict=True):
+            p *= 0.5 * (math.erf((hi - m) / (s * math.sqrt(2))) - math.erf((lo - m) / (s * 2**0.5)))
+        inside += p
+    return 1.0 - inside
+
+
+# ---- one posterior -------------------------------------------------------------------------
+class GridPosterior(eqx.Module):
+    """A posterior on a grid: constant density on each cell, cell masses `exp(log_weights)`.
+
+    Attributes:
+        points: `(G, d)` cell centres (axis-0-major, see `grid_points`).
+        widths: `(d,)` cell widths (units of `theta`).
+        log_weights: `(G,)` log posterior mass of each cell (logsumexp 0).
+        log_likelihood: `(G,)` the raw log-likelihood (`-inf` at failed solves).
+        failed: number of grid solves that did not converge.
+        shape: cells per axis.
+    """
+
+    points: Float[Array, "G d"]
+    widths: Float[Array, " d"]
+    log_weights: Float[Array, " G"]
+    log_likelihood: Float[Array, " G"]
+    failed: Int[Array, ""]
+    shape: tuple[int, ...] = eqx.field(static=True)
+
+    @classmethod
+    def from_log_likelihood(cls, points, widths, shape, log_likelihood, log_prior, failed=0):
+        """Normalise `log_likelihood + log_prior` (both `(G,)`) over the cells (equal
+        volumes, so cell masses are proportional to the densities at the centres)."""
+        log_likelihood = np.asarray(log_likelihood, dtype=np.float64)
+        logp = log_likelihood + np.asarray(log_prior, dtype=np.float64)
+        top = np.max(logp)
+        if not np.isfinite(top):
+            raise ValueError("GridPosterior: no cell has positive posterior mass")
+        logp = logp - (top + np.log(np.sum(np.exp(logp - top))))
+        return cls(
+            jnp.asarray(points),
+            jnp.asarray(widths),
+            jnp.asarray(logp),
+            jnp.asarray(log_likelihood),
+            jnp.asarray(int(failed)),
+            tuple(int(s) for s in shape),
+        )
+
+    @property
+    def cell_volume(self) -> Float[Array, ""]:
+        return jnp.prod(self.widths)
+
+    @property
+    def probabilities(self) -> Float[Array, " G"]:
+        """Cell masses `(G,)` (sum 1)."""
+        return jnp.exp(self.log_weights)
+
+    @property
+    def lower(self) -> Float[Array, " d"]:
+        return self.points[0] - 0.5 * self.widths
+
+    @property
+    def upper(self) -> Float[Array, " d"]:
+        return self.points[-1] + 0.5 * self.widths
+
+    @eqx.filter_jit
+    def sample(self, n: int, *, key: PRNGKeyArray) -> Float[Array, "n d"]:
+        """`n` draws: a cell by its mass, then a uniform point inside it."""
+        k1, k2 = jax.random.split(key)
+        cell = jax.random.categorical(k1, self.log_weights, shape=(n,))
+        u = jax.random.uniform(k2, (n, self.points.shape[1]), dtype=self.points.dtype) - 0.5
+        return self.points[cell] + u * self.widths
+
+    @eqx.filter_jit
+    def mass(self, mask: Bool[Array, " G"]) -> Float[Array, ""]:
+        """Posterior mass of the cells where `mask` `(G,)` holds."""
+        return jnp.sum(jnp.where(jnp.asarray(mask), self.probabilities, 0.0))
+
+    @eqx.filter_jit
+    def mean(self) -> Float[Array, " d"]:
+        """Mean `(d,)` (the same for the cell-wise constant density and the midpoint rule)."""
+        return self.probabilities @ self.points
+
+    @eqx.filter_jit
+    def covariance(self, *, within_cell: bool = True) -> Float[Array, "d d"]:
+        """Covariance `(d, d)`. With `within_cell`, of the cell-wise constant density (what
+        `sample` draws from): the midpoint-rule value plus `diag(widths^2 / 12)`
+        (Sheppard's correction). Without, the midpoint rule alone, the better estimate
+        of a smooth posterior's covariance (its error is exponentially small in
+        `(posterior std / width)^2` for a Gaussian inside the box)."""
+        c = self.points - self.mean()
+        cov = (self.probabilities[:, None] * c).T @ c
+        return cov + jnp.diag(self.widths**2 / 12.0) if within_cell else cov
+
+    @eqx.filter_jit
+    def cell_index(self, x: Float[Array, "n d"]) -> Int[Array, " n"]:
+        """Flat index `(n,)` of the cell holding each point, `-1` outside the (closed) box."""
+        x = jnp.atleast_2d(jnp.asarray(x))
+        inside = jnp.all((x >= self.lower) & (x <= self.upper), axis=1)
+        ij = jnp.floor((x - self.lower) / self.widths).astype(int)
+        ij = jnp.clip(ij, 0, jnp.asarray(self.shape) - 1)  # the upper faces belong inside
+        flat = ij[:, 0] if len(self.shape) == 1 else ij[:, 0] * self.shape[1] + ij[:, 1]
+        return jnp.where(inside, flat, -1)
+
+    @eqx.filter_jit
+    def log_density(self, x: Float[Array, "n d"]) -> Float[Array, " n"]:
+        """Log posterior density `(n,)` at `x` (per unit `theta`^d; `-inf` outside)."""
+        idx = self.cell_index(x)
+        logp = self.log_weights[jnp.maximum(idx, 0)] - jnp.log(self.cell_volume)
+        return jnp.where(idx >= 0, logp, -jnp.inf)
+
+    @eqx.filter_jit
+    def marginal(self, axis: int) -> tuple[Float[Array, " s"], Float[Array, " s"]]:
+        """Cell centres `(s,)` along `axis` and the marginal cell masses `(s,)`."""
+        other = tuple(i for i in range(len(self.shape)) if i != axis)
+        centres = self.lower[axis] + self.widths[axis] * (jnp.arange(self.shape[axis]) + 0.5)
+        return centres, self.probabilities.reshape(self.shape).sum(axis=other)
+
+
+# ---- many windows, cached ------------------------------------------------------------------
+class ReferencePosteriors:
+    """Reference posteriors of `N` windows on one grid (numpy arrays).
+
+    Attributes:
+        points: `(G, d)` cell centres; widths: `(d,)`; shape: cells per axis.
+        log_likelihood: `(N, G)` grid log-likelihoods (`-inf` at failed solves).
+        log_prior: `(G,)` log prior density at the centres.
+        failed: `(N,)` failed solves per window.
+    """
+
+    def __init__(self, points, widths, shape, log_likelihood, log_prior, failed):
+        self.points, self.widths, self.shape = points, widths, tuple(shape)
+        self.log_likelihood, self.log_prior, self.failed = log_likelihood, log_prior, failed
+
+    def __len__(self) -> int:
+        return len(self.log_likelihood)
+
+    @property
+    def log_weights(self) -> Float[np.ndarray, "N G"]:
+        """`(N, G)` log posterior cell masses (each row logsumexp 0)."""
+        logp = self.log_likelihood + self.log_prior
+        top = np.max(logp, axis=1, keepdims=True)
+        return logp - top - np.log(np.sum(np.exp(logp - top), axis=1, keepdims=True))
+
+    def means(self) -> Float[np.ndarray, "N d"]:
+        """`(N, d)` posterior means of all windows."""
+        return np.exp(self.log_weights) @ self.points
+
+    def posterior(self, i: int) -> GridPosterior:
+        """Window `i`'s `GridPosterior`."""
+        return GridPosterior.from_log_likelihood(
+            self.points,
+            self.widths,
+            self.shape,
+            self.log_likelihood[i],
+            self.log_prior,
+            self.failed[i],
+        )
+
+
+def _digest(*arrays) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _fingerprint(observation_model, obs_std, windows, box, shape) -> dict:
+    from ..data import scenario_config
+
+    solver = observation_model.solver
+    fields = {f.name: getattr(solver, f.name) for f in dataclasses.fields(solver)}
+    fp = {
+        "version": CACHE_VERSION,
+        "dtype": str(jnp.result_type(float)),
+        "grid": list(shape),
+        "box": [[float(v) for v in b] for b in box],
+        "scenario": scenario_config(observation_model.scenario),
+        "solver": {k: v for k, v in fields.items() if isinstance(v, int | float | str | None)},
+        "inv_variance_sha256": _digest(observation_model.inv_variance),
+        "obs_std_sha256": _digest(obs_std),
+        "windows": len(windows),
+        "windows_sha256": _digest(windows.observations, windows.initial_states, windows.known),
+    }
+    return json.loads(json.dumps(fp))  # tuples -> lists, as read back
+
+
+def _load_cache(path: Path, fingerprint: dict, n: int, g: int):
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            stored = json.loads(str(f["fingerprint"]))
+            ll, failed, done = f["log_likelihood"], f["failed"], int(f["done"])
+    except (OSError, ValueError, KeyError) as err:
+        raise ReferenceCacheError(f"{path}: unreadable reference cache ({err})") from None
+    if stored != fingerprint:
+        diff = sorted(
+            k for k in fingerprint.keys() | stored.keys() if stored.get(k) != fingerprint.get(k)
+        )
+        raise ReferenceCacheError(
+            f"{path}: reference cache of other settings ({', '.join(diff)} differ); delete it "
+            "or pass another cache path"
+        )
+    if ll.shape != (n, g) or failed.shape != (n,) or not 0 <= done <= n:
+        raise ReferenceCacheError(f"{path}: corrupt reference cache (shapes or count)")
+    return ll, failed, done
+
+
+def _save_cache(path: Path, fingerprint: dict, points, ll, failed, done: int) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(
+                f,
+                fingerprint=np.asarray(json.dumps(fingerprint, sort_keys=True)),
+                points=points,
+                log_likelihood=ll,
+                failed=failed,
+                done=np.asarray(done),
+            )
+
+
+def reference_posteriors(
+    observation_model: GameObservationModel,
+    obs_std: Float[Array, " k"],
+    windows,
+    mixture: GoalMixture,
+    *,
+    size: int | Sequence[int] = 64,
+    cache: str | Path | None = None,
+    save_every: int = 10,
+    width: int | None = None,
+    progress: bool = True,
+) -> ReferencePosteriors:
+    """Grid reference posteriors of every window (`grid_log_likelihood` per window).
+
+    Args:
+        observation_model, obs_std: the likelihood, as in `grid_log_likelihood`.
+        windows: a `Windows` (its `observations`, `initial_states`, `known`; `N` rows).
+        mixture: the true prior; the grid covers its `box` with `size` cells per axis.
+        cache: an `.npz` file holding the log-likelihoods computed so far, rewritten
+            atomically every `save_every` windows and when the loop stops (also by an
+            exception or Ctrl-C), so a later call resumes at the first missing window and
+            a finished one recomputes nothing. Its fingerprint (grid, box, scenario
+            configuration, solver settings, hashes of `inv_variance`, `obs_std` and the
+            windows' arrays) must match: a cache of other settings is refused with
+            `ReferenceCacheError` rather than overwritten (it may hold hours of solves).
+            The prior is not part of it: it only enters through `log_prior`.
+        width: 1-D grids only, the batch width (`grid_log_likelihood`).
+        progress: show a tqdm bar.
+
+    Returns:
+        `ReferencePosteriors`: log-likelihoods `(N, G)`, failed solves `(N,)`, the grid
+        and the prior's log-density `(G,)`; `.posterior(i)` is window `i`'s posterior.
+    """
+    from tqdm.auto import tqdm
+
+    points, widths, shape = _grid(mixture.box, size)
+    n, g = len(windows), len(points)
+    ll, failed, done = np.full((n, g), np.nan), np.zeros(n, dtype=np.int64), 0
+    fingerprint = path = None
+    if cache is not None:
+        path = Path(cache)
+        fingerprint = _fingerprint(observation_model, obs_std, windows, mixture.box, shape)
+        if path.exists():
+            ll, failed, done = _load_cache(path, fingerprint, n, g)
+    saved = done
+    bar = tqdm(total=n, initial=done, disable=not progress, desc="reference", unit="window")
+    try:
+        for i in range(done, n):
+            ll[i], failed[i] = grid_log_likelihood(
+                observation_model,
+                obs_std,
+                windows.observations[i],
+                windows.initial_states[i],
+                windows.known[i],
+                points,
+                shape,
+                width=width,
+            )
+            done = i + 1
+            bar.update()
+            if path is not None and done - saved >= save_every:
+                _save_cache(path, fingerprint, points, ll, failed, done)
+                saved = done
+    finally:
+        bar.close()
+        if path is not None and done > saved:
+            _save_cache(path, fingerprint, points, ll, failed, done)
+    log_prior = np.asarray(log_prior_density(mixture, points))
+    return ReferencePosteriors(points, widths, shape, ll, log_prior, failed)
