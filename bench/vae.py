@@ -47,7 +47,7 @@ from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
 from inverse_games.inference import load_run, load_windows  # noqa: E402
 from inverse_games.inference._checkpoint import read_leaves  # noqa: E402
 from inverse_games.inference._metrics import energy_distance, mixture_modes  # noqa: E402
-from inverse_games.inference._reference import reference_posteriors  # noqa: E402
+from inverse_games.inference._reference_cache import reference_posteriors  # noqa: E402
 from inverse_games.inference._train import (  # noqa: E402
     _batch,
     _train_step,

@@ -30,7 +30,7 @@ from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
 from inverse_games.inference import load_run, load_windows  # noqa: E402
 from inverse_games.inference._metrics import energy_distance, mixture_modes  # noqa: E402
-from inverse_games.inference._reference import reference_posteriors  # noqa: E402
+from inverse_games.inference._reference_cache import reference_posteriors  # noqa: E402
 from inverse_games.inference._train import observation_model  # noqa: E402
 from inverse_games.scenarios import Highway  # noqa: E402
 from inverse_games.viz import plot_densities_1d  # noqa: E402

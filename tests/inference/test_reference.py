@@ -15,6 +15,7 @@ from _toy import ToyLine
 from inverse_games.games import solve_game
 from inverse_games.inference import GameObservationModel, Windows
 from inverse_games.inference import _reference as reference
+from inverse_games.inference import _reference_cache as reference_cache
 from inverse_games.inference._metrics import energy_distance, mixture_modes, mode_mass
 from inverse_games.inference._reference import (
     GridPosterior,
@@ -23,8 +24,8 @@ from inverse_games.inference._reference import (
     grid_log_likelihood,
     grid_points,
     log_prior_density,
-    reference_posteriors,
 )
+from inverse_games.inference._reference_cache import reference_posteriors
 from inverse_games.scenarios import GoalMixture
 from inverse_games.solver import SemismoothNewton
 
@@ -372,7 +373,7 @@ def test_cache_is_reused_refused_for_other_settings_and_resumed(
     path = tmp_path / "ref.npz"
 
     counter = _Counting()
-    monkeypatch.setattr(reference, "grid_log_likelihood", counter)
+    monkeypatch.setattr(reference_cache, "grid_log_likelihood", counter)
     first = reference_posteriors(om, obs_std, toy_windows, PRIOR, cache=path, **kw)
     again = reference_posteriors(om, obs_std, toy_windows, PRIOR, cache=path, **kw)
     assert counter.calls == 5 and _done(path) == 5  # the reload solved nothing
@@ -396,12 +397,12 @@ def test_cache_is_reused_refused_for_other_settings_and_resumed(
     resumed = tmp_path / "resumed.npz"
     seen = []
     check = lambda calls: calls == 3 and seen.append(_done(resumed))  # noqa: E731
-    monkeypatch.setattr(reference, "grid_log_likelihood", _Counting(fail_at=4, check=check))
+    monkeypatch.setattr(reference_cache, "grid_log_likelihood", _Counting(fail_at=4, check=check))
     with pytest.raises(_Interrupted):
         reference_posteriors(om, obs_std, toy_windows, PRIOR, cache=resumed, **kw)
     assert seen == [2] and _done(resumed) == 3
     counter = _Counting()
-    monkeypatch.setattr(reference, "grid_log_likelihood", counter)
+    monkeypatch.setattr(reference_cache, "grid_log_likelihood", counter)
     done = reference_posteriors(om, obs_std, toy_windows, PRIOR, cache=resumed, **kw)
     assert counter.calls == 2
     assert np.array_equal(done.log_likelihood, plain.log_likelihood)

@@ -17,12 +17,11 @@ from ._model import MLP, StructuredVAE, gaussian_kl
 from ._reference import (
     GridPosterior,
     ReferenceCacheError,
-    ReferencePosteriors,
     grid_log_likelihood,
     grid_points,
     log_prior_density,
-    reference_posteriors,
 )
+from ._reference_cache import ReferencePosteriors, reference_posteriors
 from ._run import TrainedRun, load_run, pretrained
 from ._train import train
 

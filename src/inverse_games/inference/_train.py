@@ -409,6 +409,14 @@ def train(
                     "epoch": epoch + 1,
                 }
             checkpoint()
+            if progress:
+                tqdm.write(
+                    f"epoch {epoch + 1}/{train_config.epochs}: -ELBO train "
+                    f"{entry['train_loss']:.4f}, validation {entry['val_loss']:.4f} "
+                    f"(reconstruction {entry['val_reconstruction']:.4f}, KL "
+                    f"{entry['val_kl']:.4f}), failed solves "
+                    f"{100 * entry['train_failed_fraction']:.2f}%, {epoch_s:.0f} s"
+                )
             if old_model and old_model != run["model"]["file"] and (out / old_model).exists():
                 (out / old_model).unlink()
             if on_epoch is not None:
