@@ -7,7 +7,9 @@ Writes bench/results/vae.json with
   `plateau_check` says whether the run was long enough (its last 20% of epochs improve
   the best value by less than 0.5%). The model of that epoch is the one evaluated below.
 - posterior_1000_ms: 1000 posterior samples for one window (encoder once, decoder 1000
-  times, jitted), median of 200 calls after warm-up.
+  times, jitted), median of 200 calls after warm-up, with the float32 copy of the model
+  (`model.astype(jnp.float32)`, the real-time sampler); `posterior_1000_ms_float64` the
+  same in float64.
 - train_step_ms: one training step at batch 128 (solves, gradients, Adam), median over
   batches, with the warm-start cache of the finished run and from zeros; the mean Newton
   iterations of each.
@@ -242,7 +244,8 @@ def main() -> int:
     print(f"plateau: epoch {p['epoch']} of {p['epochs_run']}, {p['minutes']:.1f} min")
     y = jnp.asarray(load_windows(dataset, "val").observations[0])
     post_ms = time_posterior(run.model, y)
-    print(f"posterior_1000_ms {post_ms:.3f}")
+    post32_ms = time_posterior(run.model.astype(jnp.float32), y.astype(jnp.float32))
+    print(f"posterior_1000_ms float64 {post_ms:.3f}, float32 {post32_ms:.3f}")
     steps = time_train_steps(args.run, final, dataset)
     print(f"train_step_ms {steps}")
     q, chosen, ref = quality(
@@ -255,7 +258,8 @@ def main() -> int:
         "dataset": str(args.data),
         "train_to_plateau_min": p["minutes"],
         "plateau": p,
-        "posterior_1000_ms": post_ms,
+        "posterior_1000_ms": post32_ms,
+        "posterior_1000_ms_float64": post_ms,
         "train_step_ms": {k: v["ms"] for k, v in steps.items()},
         "train_step": steps,
         "warm_start_iterations_saved": 1

@@ -27,9 +27,15 @@ def test_demo_writes_png_and_summary(tmp_path, capsys):
         "episode.gif",
         "episode.png",
         "intersection_equilibria.png",
+        "learned_prior.png",
+        "posterior.png",
         "summary.json",
     ]
-    assert "converged=True" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "converged=True" in printed
+    # The belief part: the pretrained VAE's posterior (no solve), the training part
+    # skipped on two episodes (fewer windows than a batch).
+    assert "1000 posterior samples in" in printed and "training skipped" in printed
 
 
 def test_demo_rejects_an_ego_start_off_the_lane(tmp_path, capsys):

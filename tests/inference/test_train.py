@@ -195,3 +195,18 @@ def test_optimizer_equals_optax_adam_with_the_schedule():
         x_ours = x_ours - learning_rate(config, spe, step) * u
         assert np.allclose(x_ref, x_ours, rtol=1e-12, atol=1e-14), step
     assert learning_rate(eqx.tree_at(lambda c: c.schedule, config, "constant"), spe, 7) == 1e-2
+
+
+def test_float32_sampler_agrees_with_float64(toy_run):
+    model = load_run(toy_run).model
+    m32 = model.astype(jnp.float32)
+    y = jnp.asarray(np.linspace(-0.5, 0.5, model.obs_dim))
+    z = jax.random.normal(jax.random.PRNGKey(4), (50, model.latent_dim))
+    # Encoder and decoder agree to float32 precision.
+    for a, b in zip(model.encode(y), m32.encode(y.astype(jnp.float32)), strict=True):
+        assert b.dtype == jnp.float32 and np.allclose(a, b, rtol=1e-5, atol=1e-5)
+    d64 = jax.vmap(model.decode)(z)
+    d32 = jax.vmap(m32.decode)(z.astype(jnp.float32))
+    assert np.allclose(d64, d32, atol=1e-5)
+    s32 = m32.sample_posterior(y.astype(jnp.float32), 10, key=jax.random.PRNGKey(0))
+    assert s32.dtype == jnp.float32 and s32.shape == (10, 1)

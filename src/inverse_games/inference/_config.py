@@ -83,8 +83,10 @@ class TrainConfig(eqx.Module):
         seed: seeds initialisation, shuffling and the reparameterisation noise.
         warm_start: keep each window's last equilibrium and start its next solve there.
         skip_failed_windows: leave out windows with a failed simulation step.
-        val_windows: validation windows evaluated each epoch (a fixed subset, with fixed
-            noise, so epochs compare); `0` means all.
+        val_windows: validation windows evaluated each epoch, with fixed noise so that
+            epochs compare; `0` (default) means all, a positive number a fixed random
+            subset. All: a subset of 2048 intersection windows made the validation loss
+            wander by about 2% from epoch to epoch, too much to see a plateau.
         solver_max_iterations: Newton iterations per training solve.
         keep_models: also keep every epoch's model (`models/model-EEEEE.eqx`, loadable
             with `load_run(folder, epoch=E)`), e.g. to evaluate the model where the
@@ -101,7 +103,7 @@ class TrainConfig(eqx.Module):
     seed: int = 0
     warm_start: bool = True
     skip_failed_windows: bool = True
-    val_windows: int = 2048
+    val_windows: int = 0
     solver_max_iterations: int = 100
     keep_models: bool = False
 

@@ -100,6 +100,15 @@ class StructuredVAE(eqx.Module):
     def hidden_dim(self) -> int:
         return self.lower.shape[0]
 
+    def astype(self, dtype) -> StructuredVAE:
+        """A copy with every floating array in `dtype`. `model.astype(jnp.float32)` is the
+        real-time sampler: about half the time of float64 per posterior batch on a CPU
+        (random numbers and matrix products both), with samples equal to float32
+        precision (training stays in float64, as the solver needs)."""
+        return jax.tree_util.tree_map(
+            lambda x: x.astype(dtype) if eqx.is_inexact_array(x) else x, self
+        )
+
     def normalise(self, y: Float[Array, " k"]) -> Float[Array, " k"]:
         """Observation in z-normalised units."""
         return (y - self.obs_mean) / self.obs_std

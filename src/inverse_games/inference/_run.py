@@ -93,8 +93,9 @@ def pretrained(name: str = "intersection") -> TrainedRun:
 
     `"intersection"`: the default model (`VAEConfig()`) trained by `inverse-games train`
     on the paper's 700-episode intersection dataset (`inverse-games generate --episodes
-    700 --seed 0`) with bench/configs/vae_intersection.toml (12 epochs); the model of
-    the best validation epoch. bench/vae.py measures it against exact posteriors.
+    700 --seed 0`) for 12 epochs (`[train] epochs = 12`, default schedule, validation on
+    2048 windows); the model of the best validation epoch (the 12th, 28 minutes of
+    training on 2 cores). Its `run.json` (in the package) holds the history.
     """
     if name not in PRETRAINED:
         raise ValueError(f"no pretrained run {name!r} (available: {list(PRETRAINED)})")

@@ -81,7 +81,7 @@ def plot_learned_prior(
     mixture = scenario.hidden_prior
     names = scenario.hidden_names
     if learned.shape[1] == 2 and isinstance(scenario, Intersection):
-        fig, axes = plt.subplots(1, 2, figsize=(7.6, 5.0), sharey=True)
+        fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.9), sharey=True)
         for ax, samples, title, colour in (
             (axes[0], true_samples, "true prior (the data's mixture)", OPPONENT_COLOUR),
             (axes[1], learned, "learned prior", SAMPLE_COLOUR),
@@ -97,8 +97,10 @@ def plot_learned_prior(
             )
             for k, mean in enumerate(mixture.means):
                 ax.plot(*mean, "x", color="k", ms=7, label="true mixture means" if k == 0 else None)
-            ax.set_xlim(-scenario.lane_width, scenario.lane_width * 1.1)
-            ax.set_ylim(-scenario.lane_width * 1.15, scenario.lane_width * 0.4)
+            (x0, y0), (x1, y1) = scenario.goal_box
+            pad = 0.25 * scenario.lane_width
+            ax.set_xlim(x0 - pad, x1 + pad)
+            ax.set_ylim(y0 - pad, y1 + pad)
             ax.set_title(title, fontsize=10)
             legend(ax)
     elif learned.shape[1] == 1:
