@@ -47,7 +47,6 @@ import numpy as np  # noqa: E402
 from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
 from inverse_games.inference import load_run, load_windows  # noqa: E402
-from inverse_games.inference._checkpoint import read_leaves  # noqa: E402
 from inverse_games.inference._metrics import energy_distance, mixture_modes  # noqa: E402
 from inverse_games.inference._reference_cache import reference_posteriors  # noqa: E402
 from inverse_games.inference._train import (  # noqa: E402
@@ -125,22 +124,13 @@ def time_posterior(model, y) -> float:
 
 def time_train_steps(run_dir: Path, run, dataset) -> dict:
     """Steps from the finished run's state, with its warm-start cache and from zeros."""
-    from inverse_games.inference._train import _initial_model, _setup
+    from inverse_games.inference._train import _setup, load_state
 
     setup = _setup(dataset, run.model_config, run.train_config)
     spe = len(setup.train_windows) // run.train_config.batch_size
     optimizer = build_optimizer(run.train_config.clip_value)
-    model = _initial_model(setup)
-    opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
     dtype = jnp.result_type(float)
-    caches = (
-        jnp.zeros((len(setup.train_windows), setup.n_z), dtype),
-        jnp.zeros((len(setup.val_windows), setup.n_z), dtype),
-    )
-    ck = run.info["checkpoint"]
-    model, opt_state, cache, _ = read_leaves(
-        run_dir / ck["file"], (model, opt_state, *caches), digest=ck["sha256"], what="checkpoint"
-    )
+    model, opt_state, cache, _ = load_state(run_dir, run.info, setup)
     cache = np.asarray(cache)
     obs_model = observation_model(setup.scenario, run.model_config, run.train_config, model.obs_std)
     rng = np.random.default_rng(0)

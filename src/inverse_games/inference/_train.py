@@ -190,6 +190,29 @@ def _initial_model(setup: _Setup) -> StructuredVAE:
     )
 
 
+def fresh_state(setup: _Setup) -> tuple:
+    """`(model, opt_state, train_cache, val_cache)` of a new run (zero caches)."""
+    model = _initial_model(setup)
+    optimizer = build_optimizer(setup.train_config.clip_value)
+    opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
+    dtype = jnp.result_type(float)
+    caches = (
+        jnp.zeros((len(setup.train_windows), setup.n_z), dtype),
+        jnp.zeros((len(setup.val_windows), setup.n_z), dtype),
+    )
+    return (model, opt_state, *caches)
+
+
+def load_state(folder: Path, run: dict, setup: _Setup) -> tuple:
+    """The state of a run's checkpoint (checked against `setup`'s shapes)."""
+    ck = run.get("checkpoint")
+    if ck is None:
+        raise RunError(f"{folder}: run.json names no checkpoint")
+    return read_leaves(
+        folder / ck["file"], fresh_state(setup), digest=ck["sha256"], what="checkpoint"
+    )
+
+
 def _fresh_run(dataset: Dataset, setup: _Setup) -> dict:
     return {
         "format": FORMAT,
@@ -286,22 +309,12 @@ def train(
     setup = _setup(dataset, model_config, train_config)
     steps_per_epoch = len(setup.train_windows) // train_config.batch_size
     optimizer = build_optimizer(train_config.clip_value)
-    model = _initial_model(setup)
-    opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
     dtype = jnp.result_type(float)
-    caches = (
-        jnp.zeros((len(setup.train_windows), setup.n_z), dtype),
-        jnp.zeros((len(setup.val_windows), setup.n_z), dtype),
-    )
     if resuming:
-        ck = run.get("checkpoint")
-        if ck is None:
-            raise RunError(f"{out}: run.json names no checkpoint")
-        model, opt_state, *caches = read_leaves(
-            out / ck["file"], (model, opt_state, *caches), digest=ck["sha256"], what="checkpoint"
-        )
+        model, opt_state, *caches = load_state(out, run, setup)
         run["config"] = config_to_dict(model_config, train_config)
     else:
+        model, opt_state, *caches = fresh_state(setup)
         out.mkdir(parents=True, exist_ok=True)
         run = _fresh_run(dataset, setup)
     train_cache, val_cache = (np.array(c) for c in caches)
