@@ -91,11 +91,12 @@ PRETRAINED = ("intersection",)
 def pretrained(name: str = "intersection") -> TrainedRun:
     """A trained run shipped with the package (model and `run.json` only, no checkpoint).
 
-    `"intersection"`: the default model (`VAEConfig()`) trained by `inverse-games train`
-    on the paper's 700-episode intersection dataset (`inverse-games generate --episodes
-    700 --seed 0`) for 12 epochs (`[train] epochs = 12`, default schedule, validation on
-    2048 windows); the model of the best validation epoch (the 12th, 28 minutes of
-    training on 2 cores). Its `run.json` (in the package) holds the history.
+    `"intersection"`: the default model (`VAEConfig()`, default schedule) trained by
+    `inverse-games train` on the paper's 700-episode intersection dataset
+    (`inverse-games generate --episodes 700 --seed 0`) with
+    bench/configs/vae_intersection.toml (24 epochs); the model of epoch 18, where the
+    validation loss reached its plateau (bench/vae.py's rule; 50 minutes on 2 cores).
+    Its `run.json` (in the package) holds the run's history.
     """
     if name not in PRETRAINED:
         raise ValueError(f"no pretrained run {name!r} (available: {list(PRETRAINED)})")
