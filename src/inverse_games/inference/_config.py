@@ -69,12 +69,16 @@ class TrainConfig(eqx.Module):
     """How a structured VAE is trained (`train`).
 
     Attributes:
-        epochs: passes over the training windows.
+        epochs: passes over the training windows (24: on the 700-episode intersection
+            dataset the validation loss reaches its plateau at epoch 18 with the default
+            schedule, about 50 minutes on 2 cores; bench/vae.py).
         batch_size: windows per step (128, the authors'); the last incomplete batch of an
             epoch is left out (each epoch shuffles anew, so every window is used).
-        learning_rate: Adam's step size. The authors used 2e-4 for 1000 epochs; our
-            default 1e-3 with a cosine decay to `final_lr_fraction` reaches the same
-            plateau in far fewer epochs (measured in bench/vae.py).
+        learning_rate: Adam's step size. The authors used 2e-4 (constant) for 1000
+            epochs; our default 1e-3 with a cosine decay to `final_lr_fraction` reaches
+            a validation plateau in 18 epochs (bench/vae.py; the authors' setting was not
+            run here). Before the decay settles it, the validation loss moves by up to
+            15% between epochs at this rate.
         schedule: `"cosine"` (decay over `epochs`) or `"constant"`.
         final_lr_fraction: learning rate at the end of a cosine schedule, as a fraction.
         clip_value: gradients are clipped element-wise to `[-clip_value, clip_value]` (50,
@@ -93,7 +97,7 @@ class TrainConfig(eqx.Module):
             validation loss reached its plateau.
     """
 
-    epochs: int = 60
+    epochs: int = 24
     batch_size: int = 128
     learning_rate: float = 1e-3
     schedule: str = "cosine"
