@@ -1,0 +1,101 @@
+"""k-means clustering of posterior samples into planning hypotheses (B-PinE).
+
+Why our own: the planner clusters 1000 samples at every simulation step, inside the
+real-time loop, so it must be jittable and fast for tiny problems (k = 2, d = 2), and
+deterministic for a given key. scikit-learn's `KMeans` is neither jittable nor a
+dependency of this package; this is Lloyd's algorithm with k-means++ seeding and a few
+restarts, checked in the tests against `scipy.cluster.vq.kmeans2` and against the
+optimal partition of well-separated data.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int, PRNGKeyArray
+
+
+class Clusters(eqx.Module):
+    """k-means result, clusters sorted by weight (heaviest first).
+
+    Attributes:
+        centres: `(k, d)` cluster means.
+        weights: `(k,)` share of the points in each cluster (sum 1).
+        labels: `(n,)` cluster of each point (index into `centres`).
+        inertia: sum of squared distances of the points to their centres.
+    """
+
+    centres: Float[Array, "k d"]
+    weights: Float[Array, " k"]
+    labels: Int[Array, " n"]
+    inertia: Float[Array, ""]
+
+
+def _plus_plus(points, k, key):
+    """k-means++ seeding: each next centre drawn with probability proportional to the
+    squared distance to the nearest centre chosen so far."""
+    n = points.shape[0]
+    k0, key = jax.random.split(key)
+    first = points[jax.random.randint(k0, (), 0, n)]
+    centres = jnp.zeros((k, points.shape[1]), points.dtype).at[0].set(first)
+    d2 = jnp.sum((points - first) ** 2, axis=1)
+
+    def body(i, carry):
+        centres, d2, key = carry
+        key, sub = jax.random.split(key)
+        p = d2 / jnp.maximum(jnp.sum(d2), jnp.finfo(d2.dtype).tiny)
+        # All points coincident: p is zero everywhere, fall back to uniform.
+        p = jnp.where(jnp.sum(d2) > 0, p, jnp.full_like(p, 1.0 / n))
+        c = points[jax.random.choice(sub, n, p=p)]
+        centres = centres.at[i].set(c)
+        d2 = jnp.minimum(d2, jnp.sum((points - c) ** 2, axis=1))
+        return centres, d2, key
+
+    centres, _, _ = jax.lax.fori_loop(1, k, body, (centres, d2, key))
+    return centres
+
+
+def _lloyd(points, centres, iterations):
+    def assign(centres):
+        d2 = jnp.sum((points[:, None, :] - centres[None, :, :]) ** 2, axis=-1)
+        return jnp.argmin(d2, axis=1), jnp.min(d2, axis=1)
+
+    def body(_, centres):
+        labels, _ = assign(centres)
+        one_hot = jax.nn.one_hot(labels, centres.shape[0], dtype=points.dtype)
+        counts = one_hot.sum(axis=0)
+        sums = one_hot.T @ points
+        # An empty cluster keeps its centre.
+        return jnp.where(counts[:, None] > 0, sums / jnp.maximum(counts, 1)[:, None], centres)
+
+    centres = jax.lax.fori_loop(0, iterations, body, centres)
+    labels, d2 = assign(centres)
+    return centres, labels, jnp.sum(d2)
+
+
+def kmeans(
+    points: Float[Array, "n d"],
+    k: int,
+    *,
+    key: PRNGKeyArray,
+    iterations: int = 30,
+    restarts: int = 4,
+) -> Clusters:
+    """Cluster `points` `(n, d)` into `k` groups (Lloyd's algorithm, `iterations` steps
+    from each of `restarts` k-means++ seedings; the run of least inertia is kept).
+    Jittable (`k`, `iterations`, `restarts` static); clusters come sorted by weight,
+    heaviest first, ties broken by index."""
+    points = jnp.asarray(points)
+    if points.ndim != 2 or points.shape[0] < k or k < 1:
+        raise ValueError(f"kmeans: need (n, d) points with n >= k >= 1, got {points.shape}, k={k}")
+    keys = jax.random.split(key, restarts)
+    centres, labels, inertia = jax.vmap(
+        lambda kk: _lloyd(points, _plus_plus(points, k, kk), iterations)
+    )(keys)
+    best = jnp.argmin(inertia)
+    centres, labels, inertia = centres[best], labels[best], inertia[best]
+    weights = jnp.bincount(labels, length=k).astype(points.dtype) / points.shape[0]
+    order = jnp.argsort(-weights, stable=True)
+    rank = jnp.argsort(order)
+    return Clusters(centres[order], weights[order], rank[labels], inertia)

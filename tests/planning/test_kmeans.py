@@ -1,0 +1,52 @@
+"""k-means against the optimal partition of separated data and against scipy."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.cluster.vq import kmeans2
+
+from inverse_games.planning import kmeans
+
+
+def test_recovers_two_well_separated_clusters():
+    rng = np.random.default_rng(0)
+    a = rng.normal([0.45, -0.15], 0.02, size=(700, 2))
+    b = rng.normal([-0.15, -0.45], 0.02, size=(300, 2))
+    points = jnp.asarray(np.concatenate([a, b]))
+    out = jax.jit(lambda p, k: kmeans(p, 2, key=k))(points, jax.random.PRNGKey(1))
+    # Heaviest first; the partition is the true one, so centres are the sample means.
+    assert np.allclose(out.weights, [0.7, 0.3])
+    assert np.allclose(out.centres[0], a.mean(0)) and np.allclose(out.centres[1], b.mean(0))
+    assert np.array_equal(np.asarray(out.labels), np.r_[np.zeros(700), np.ones(300)])
+    expected = np.sum((a - a.mean(0)) ** 2) + np.sum((b - b.mean(0)) ** 2)
+    assert np.isclose(float(out.inertia), expected)
+
+
+def test_inertia_matches_scipy_on_overlapping_data():
+    """Overlapping data has local optima: ours (4 seedings) is within 1% of scipy's best
+    of 4 seedings, and is a fixed point of Lloyd's iteration (each centre the mean of its
+    points)."""
+    rng = np.random.default_rng(2)
+    for trial in range(5):
+        points = rng.normal(size=(400, 2)) * [1.0, 0.3] + rng.normal(size=2)
+        ours = kmeans(jnp.asarray(points), 3, key=jax.random.PRNGKey(trial))
+        best_scipy = np.inf
+        for seed in range(4):
+            centres, labels = kmeans2(points, 3, minit="++", seed=seed, iter=30)
+            best_scipy = min(best_scipy, np.sum((points - centres[labels]) ** 2))
+        assert float(ours.inertia) <= best_scipy * 1.01
+        labels = np.asarray(ours.labels)
+        for c in range(3):
+            assert np.allclose(ours.centres[c], points[labels == c].mean(0), atol=1e-6)
+        assert np.isclose(float(ours.weights.sum()), 1.0)
+        assert np.all(np.diff(np.asarray(ours.weights)) <= 0)
+
+
+def test_degenerate_inputs():
+    same = jnp.ones((10, 2))
+    out = kmeans(same, 2, key=jax.random.PRNGKey(0))
+    assert np.allclose(out.centres, 1.0) and np.isfinite(float(out.inertia))
+    import pytest
+
+    with pytest.raises(ValueError, match="n >= k"):
+        kmeans(jnp.ones((1, 2)), 2, key=jax.random.PRNGKey(0))
