@@ -190,7 +190,7 @@ def _belief_part(config, out: Path) -> None:
     import numpy as np
 
     from ..data import load_dataset
-    from ..inference import load_windows, pretrained
+    from ..inference import load_windows, mode_mass, pretrained
     from ..viz import plot_learned_prior, plot_posterior_snapshots
 
     run = pretrained("intersection")
@@ -223,9 +223,7 @@ def _belief_part(config, out: Path) -> None:
     true = jax.vmap(lambda k: prior.sample(key=k))(keys)
     learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(2))
     prior_png = plot_learned_prior(config, learned, true, out / "learned_prior.png")
-    left_mass = [
-        float(np.mean(s[:, 0] > 0.5 * (prior.means[0][0] + prior.means[1][0]))) for s in samples
-    ]
+    left_mass = [mode_mass(s, prior, "left turn") for s in samples]
     print(
         f"  belief (pretrained VAE, epoch {run.best_epoch}): 1000 posterior samples in "
         f"{ms:.2f} ms (no game solve); episode {e} (true goal "

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from ..data import Dataset, DatasetError
+from ..data import Dataset, DatasetError, scenario_config
 from ..scenarios import AbstractScenario
 
 
@@ -53,8 +53,6 @@ def check_dataset(dataset: Dataset, scenario: AbstractScenario | None = None) ->
     with the same numbers."""
     ds_scenario = dataset.scenario
     if scenario is not None:
-        from ..data import scenario_config
-
         if scenario_config(ds_scenario) != scenario_config(scenario):
             raise DatasetError(
                 f"{dataset.folder}: dataset of scenario {ds_scenario.name!r} "

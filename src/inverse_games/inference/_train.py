@@ -127,7 +127,7 @@ def _batch(windows: Windows, idx: np.ndarray, cache: np.ndarray, size: int) -> B
     ), full
 
 
-def _accumulate(sums: dict, loss, terms, valid: np.ndarray) -> None:
+def _accumulate(sums: dict, terms, valid: np.ndarray) -> None:
     used = np.asarray(terms.used)
     sums["loss"] += float(np.sum((np.asarray(terms.reconstruction) + np.asarray(terms.kl))[used]))
     sums["reconstruction"] += float(np.sum(np.asarray(terms.reconstruction)[used]))
@@ -371,7 +371,7 @@ def train(
                 if train_config.warm_start:
                     conv = np.asarray(terms.converged)
                     train_cache[idx[conv]] = np.asarray(terms.z)[conv]
-                _accumulate(sums, loss, terms, np.ones(len(idx), bool))
+                _accumulate(sums, terms, np.ones(len(idx), bool))
                 run["partial"], run["step"] = sums, step + 1
                 steps_done += 1
                 bar.update(1)
@@ -388,14 +388,14 @@ def train(
             for b, start in enumerate(range(0, len(setup.val_windows), train_config.batch_size)):
                 idx = np.arange(start, min(start + train_config.batch_size, len(setup.val_windows)))
                 batch, _ = _batch(setup.val_windows, idx, val_cache, train_config.batch_size)
-                loss, terms = _eval_step(
+                _, terms = _eval_step(
                     model, batch, jax.random.fold_in(vkey, b), obs_model, train_config.kl_weight
                 )
                 conv = np.asarray(terms.converged)[: len(idx)]
                 val_cache[idx[conv]] = np.asarray(terms.z)[: len(idx)][conv]
                 valid = np.zeros(train_config.batch_size, bool)
                 valid[: len(idx)] = True
-                _accumulate(val_sums, loss, terms, valid)
+                _accumulate(val_sums, terms, valid)
             epoch_s = time.perf_counter() - t0
             entry = {"epoch": epoch + 1, **_summary(sums, "train"), **_summary(val_sums, "val")}
             entry["learning_rate"] = learning_rate(
