@@ -1,6 +1,26 @@
 """Receding-horizon game-play simulation: many episodes in lockstep, pluggable planners."""
 
-from ._planner import AbstractPlanner, GroundTruth, History
-from ._simulate import STEP_SOLVER, EpisodeBatch, simulate
+from ._planner import (
+    STEP_SOLVER,
+    AbstractPlanner,
+    Belief,
+    GameCarry,
+    GroundTruth,
+    History,
+    Plan,
+    solve_plan,
+)
+from ._simulate import EpisodeBatch, simulate
 
-__all__ = ["STEP_SOLVER", "AbstractPlanner", "EpisodeBatch", "GroundTruth", "History", "simulate"]
+__all__ = [
+    "STEP_SOLVER",
+    "AbstractPlanner",
+    "Belief",
+    "EpisodeBatch",
+    "GameCarry",
+    "GroundTruth",
+    "History",
+    "Plan",
+    "simulate",
+    "solve_plan",
+]

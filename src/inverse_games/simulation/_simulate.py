@@ -34,7 +34,7 @@ from ..games import solve_games
 from ..games._trajectory_game import shift_warm_start
 from ..scenarios import AbstractScenario
 from ..solver import DenseStructure, SemismoothNewton
-from ._planner import AbstractPlanner, History
+from ._planner import STEP_SOLVER, AbstractPlanner, Belief, History
 
 
 class EpisodeBatch(eqx.Module):
@@ -51,6 +51,13 @@ class EpisodeBatch(eqx.Module):
         iterations: `(E, S)` Newton iterations of the opponent's (or shared) solve.
         plans: `(E, S, T + 1, nx)` the joint trajectory the opponent's game predicted at
             each step (for animations), or `None` when not recorded.
+        beliefs: with a planner, what it believed at every step (`Belief` with
+            `(E, S, K, d)` hypotheses); `None` without one.
+        ego_fallback: `(E, S)` what the ego executed: 0 the new plan, 1 the previous
+            plan (its solve failed), 2 braking (no plan left); all 0 without a planner.
+        ego_iterations: `(E, S)` Newton iterations of the planner's solves (0 without).
+        ego_plans: `(E, S, T, nu_0)` the ego's planned controls at each step, recorded
+            with the plans (`record_plans`) and a planner.
     """
 
     states: Float[Array, "E S1 nx"]
@@ -61,6 +68,10 @@ class EpisodeBatch(eqx.Module):
     rescued: Bool[Array, "E S"]
     iterations: Int[Array, "E S"]
     plans: Float[Array, "E S T1 nx"] | None
+    beliefs: Belief | None = None
+    ego_fallback: Int[Array, "E S"] | None = None
+    ego_iterations: Int[Array, "E S"] | None = None
+    ego_plans: Float[Array, "E S T nu"] | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -187,11 +198,11 @@ def simulate(
     )
     history = jnp.zeros((n_ep, steps + 1, game.state_dim), x.dtype).at[:, 0].set(x)
     if planner is not None:
-        keys = jax.random.split(key, n_ep + 1)
-        key = keys[0]
-        carry = jax.vmap(lambda x0, p, k: planner.init(scenario, x0, p, key=k))(x, params, keys[1:])
+        key, sub = jax.random.split(key)
+        carry = planner.init(scenario, x, params, key=sub)
         ego_fallback = fallback
     states, controls, fails, ego_fails, iters, plans, rescued = [x], [], [], [], [], [], []
+    beliefs, ego_codes, ego_iters, ego_plans = [], [], [], []
     sol = first
     for t in range(steps):
         if t > 0:
@@ -212,12 +223,16 @@ def simulate(
         u, fallback, failed = _advance(scenario, sol, fallback, x, shift)
         if planner is not None:
             key, sub = jax.random.split(key)
-            hist = History(states=history, t=jnp.full((n_ep,), t, jnp.int32))
-            ego_u, carry, ego_failed, ego_fallback = _ego_step(
-                planner, carry, hist, ego_fallback, x, jax.random.split(sub, n_ep), scenario, nu0
-            )
+            hist = History(states=history, t=jnp.asarray(t, jnp.int32))
+            plan, carry = planner.plan(carry, hist, key=sub)
+            ego_u, ego_fallback, code = _ego_step(plan, ego_fallback, x, scenario, nu)
             u = jnp.concatenate([ego_u, u[:, nu0:]], axis=1)
-            ego_fails.append(ego_failed)
+            ego_fails.append(~plan.ok)
+            beliefs.append(plan.belief)
+            ego_codes.append(code)
+            ego_iters.append(plan.iterations)
+            if record_plans:
+                ego_plans.append(plan.controls)
         else:
             ego_fails.append(jnp.zeros((n_ep,), bool))
         x = _step(game, x, u)
@@ -239,12 +254,20 @@ def simulate(
         rescued=jnp.stack(rescued, axis=1),
         iterations=jnp.stack(iters, axis=1),
         plans=jnp.stack(plans, axis=1) if record_plans else None,
+        beliefs=_stack(beliefs),
+        ego_fallback=_stack(ego_codes),
+        ego_iterations=_stack(ego_iters),
+        ego_plans=_stack(ego_plans),
     )
 
 
-STEP_SOLVER = SemismoothNewton(
-    max_iterations=80, stall_patience=8, fallback="smoothing", max_restarts=3
-)
+def _stack(items):
+    """Stack per-step pytrees along a new step axis 1 (`None` for no items)."""
+    if not items:
+        return None
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a, axis=1), *items)
+
+
 RESCUE_BATCH = 8  # failed members are retried this many at a time (one compilation)
 # Successful retries take 10-15 iterations; a retry that needs more is cut short (the
 # dense steps cost several times the fast ones).
@@ -301,13 +324,16 @@ def _advance(scenario, sol, fallback, x, shift):
 
 
 @eqx.filter_jit
-def _ego_step(planner, carry, hist, fallback, x, keys, scenario, nu0):
-    ego_u, carry, ok = jax.vmap(lambda c, h, k: planner.plan(c, h, key=k))(carry, hist, keys)
-    plan_u = jnp.zeros_like(fallback.controls).at[:, 0, :nu0].set(ego_u)
-    # The ego's fallback only needs its own controls; keep its last planned control.
-    plan_u = plan_u.at[:, 1:, :nu0].set(ego_u[:, None, :])
-    u, fallback = _apply(ok, plan_u, fallback, x, scenario, fallback.warm, lambda w: w)
-    return u[:, :nu0], carry, ~ok, fallback
+def _ego_step(plan, fallback, x, scenario, nu):
+    """The ego's controls from its plan, or (where the plan failed) from its previous
+    plan or braking; `code` says which (0, 1, 2)."""
+    ego = plan.controls
+    nu0 = ego.shape[-1]
+    plan_u = jnp.zeros(ego.shape[:2] + (nu,), ego.dtype).at[:, :, :nu0].set(ego)
+    u, fallback = _apply(plan.ok, plan_u, fallback, x, scenario, fallback.warm, lambda w: w)
+    horizon = ego.shape[1]
+    code = jnp.where(plan.ok, 0, jnp.where(fallback.age < horizon, 1, 2)).astype(jnp.int8)
+    return u[:, :nu0], fallback, code
 
 
 @eqx.filter_jit
