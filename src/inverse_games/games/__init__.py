@@ -1,5 +1,6 @@
 """Games: generalised Nash problems, dynamics and open-loop trajectory games."""
 
+from ._contingency import ContingencyGame, ContingencyParams
 from ._dynamics import AbstractDynamics, Bicycle, DoubleIntegrator, FunctionDynamics, Unicycle
 from ._gnep import GNEP, GNEPSolution, solve_gnep, solve_gnep_batch
 from ._helpers import halfspace, smooth_max
@@ -18,6 +19,8 @@ __all__ = [
     "GNEP",
     "AbstractDynamics",
     "Bicycle",
+    "ContingencyGame",
+    "ContingencyParams",
     "DoubleIntegrator",
     "FunctionDynamics",
     "GNEPSolution",

@@ -1,0 +1,363 @@
+"""Contingency games (Peters et al., "Contingency Games for Multi-Agent Interaction",
+RA-L 2024), assembled from any ordinary `TrajectoryGame`.
+
+`K` weighted hypotheses `theta_k` about the other players' parameters. The ego (player
+0) plans one trajectory branch per hypothesis; all branches share their controls for the
+first `t_b` steps (the branching time: the ego cannot act on what it will only learn
+later), then each branch has its own. The ego minimises the weighted sum of its branch
+costs, `sum_k w_k J_0(branch k; theta_k)`, under its constraints in every branch; in
+branch `k` every other player plays its best response with parameters `theta_k`. The
+result is again a `TrajectoryGame` (so the same MCP machinery solves it, batched and
+warm-started, and differentiates it), whose players are
+
+    0:                       the ego, state (x_0^1 .. x_0^K, s), controls (u_0^1 .. u_0^K)
+    1 + k (N - 1) + (j - 1):  player j >= 1 in branch k.
+
+How the sharing is exact with controls as the only decision variables: the ego's state
+carries a countdown `s` (steps left before branching, `s_0 = t_b`, `s' = s - 1`); while
+`s > 0` every branch is driven by branch 0's control, and branch `k >= 1`'s own controls
+of those steps are unused, pinned to zero by a decoupled quadratic `unused_weight |u|^2`
+(without it they would have a zero row in the Newton system). The branching time enters
+through the initial state, so one compilation serves every `t_b` in `0..T`.
+
+Constraints of the ego that read only its own state and controls (lane keeping, speed
+bounds) would be the *same* rows in every branch during the shared steps: duplicated
+active rows make the KKT Jacobian singular. They are kept in branch 0 only (branch
+`k >= 1` gets a constant, inactive row there); which constraints qualify is decided
+from the constraint function's jaxpr (which inputs its outputs depend on). Constraints
+that read other players differ between branches and are kept in all of them.
+
+A game's shared constraints (owner -1) are shared within each branch. Note: the ego's
+cost in branch `k` is scaled by `w_k` while the shared multiplier enters every player
+alike, so with shared constraints the per-branch equilibrium is not exactly the ordinary
+game's variational one (with only private constraints and penalties, as in the paper's
+intersection, it is).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.extend.core import Literal
+from jaxtyping import Array, Bool, Float, PyTree
+
+from ._dynamics import AbstractDynamics
+from ._trajectory_game import Player, Trajectory, TrajectoryGame
+
+
+class ContingencyParams(eqx.Module):
+    """Parameters of a contingency game.
+
+    Attributes:
+        weights: `(K,)` hypothesis probabilities (non-negative, summing to one);
+            differentiable.
+        params: the base game's parameters of every hypothesis, each leaf `(K, ...)`;
+            differentiable.
+    """
+
+    weights: Float[Array, " K"]
+    params: PyTree
+
+
+def _hypothesis(params: PyTree, k: int) -> PyTree:
+    return jax.tree_util.tree_map(lambda a: a[k], params)
+
+
+class _Branches(eqx.Module):
+    """Index arithmetic between the assembled game's players and the base game's."""
+
+    hypotheses: int = eqx.field(static=True)
+    n_players: int = eqx.field(static=True)
+    ego_state: int = eqx.field(static=True)
+    ego_control: int = eqx.field(static=True)
+
+    def player(self, k: int, j: int) -> int:
+        """Assembled index of base player `j >= 1` in branch `k`."""
+        return 1 + k * (self.n_players - 1) + (j - 1)
+
+    def shared_after(self, countdown: Array) -> Bool[Array, ""]:
+        """Whether a step was a shared one, from the countdown *after* it (`s_{t+1}`)."""
+        return countdown > -0.5
+
+    def ego_controls(self, u: Array, shared: Array) -> Array:
+        """`(K, nu_0)` controls driving each branch: branch 0's while shared."""
+        u = u.reshape(self.hypotheses, self.ego_control)
+        return jnp.where(shared, jnp.broadcast_to(u[0], u.shape), u)
+
+    def view(self, states, controls, k: int):
+        """Branch `k` of the assembled stage arguments, as the base game's
+        `(states_t, controls_t)` tuples, and whether the step was shared."""
+        ego = states[0]
+        shared = self.shared_after(ego[-1])
+        x0 = ego[k * self.ego_state : (k + 1) * self.ego_state]
+        u0 = self.ego_controls(controls[0], shared)[k]
+        xs = (x0,) + tuple(states[self.player(k, j)] for j in range(1, self.n_players))
+        us = (u0,) + tuple(controls[self.player(k, j)] for j in range(1, self.n_players))
+        return xs, us, shared
+
+
+class _BranchedDynamics(AbstractDynamics):
+    """The ego's `K` branches and the countdown, as one player's dynamics."""
+
+    base: AbstractDynamics
+    branches: _Branches
+    state_dim: int = eqx.field(static=True)
+    control_dim: int = eqx.field(static=True)
+
+    def __call__(self, x, u):
+        b = self.branches
+        countdown = x[-1]
+        us = b.ego_controls(u, countdown > 0.5)
+        xs = x[:-1].reshape(b.hypotheses, b.ego_state)
+        nxt = jax.vmap(self.base)(xs, us)
+        return jnp.concatenate([nxt.reshape(-1), (countdown - 1.0)[None]])
+
+
+class _EgoCost(eqx.Module):
+    base: Callable
+    branches: _Branches
+    unused_weight: float
+
+    def __call__(self, states, controls, cparams: ContingencyParams):
+        b = self.branches
+        total = 0.0
+        for k in range(b.hypotheses):
+            xs, us, shared = b.view(states, controls, k)
+            total = total + cparams.weights[k] * self.base(xs, us, _hypothesis(cparams.params, k))
+        # Branch k >= 1's own controls of a shared step drive nothing: pin them to zero.
+        shared = b.shared_after(states[0][-1])
+        unused = jnp.sum(controls[0].reshape(b.hypotheses, b.ego_control)[1:] ** 2)
+        return total + jnp.where(shared, self.unused_weight * unused, 0.0)
+
+
+class _BranchCost(eqx.Module):
+    """Player `j`'s cost in branch `k`."""
+
+    base: Callable
+    branches: _Branches
+    k: int = eqx.field(static=True)
+
+    def __call__(self, states, controls, cparams: ContingencyParams):
+        xs, us, _ = self.branches.view(states, controls, self.k)
+        return self.base(xs, us, _hypothesis(cparams.params, self.k))
+
+
+class _BranchRows(eqx.Module):
+    """Player `j`'s private constraints (or the shared ones) in branch `k`."""
+
+    base: Callable
+    branches: _Branches
+    k: int = eqx.field(static=True)
+
+    def __call__(self, states, controls, cparams: ContingencyParams):
+        xs, us, _ = self.branches.view(states, controls, self.k)
+        return self.base(xs, us, _hypothesis(cparams.params, self.k))
+
+
+class _AllBranches(eqx.Module):
+    """Rows of a per-branch constraint for every branch, concatenated."""
+
+    rows: tuple[_BranchRows, ...]
+
+    def __call__(self, states, controls, cparams):
+        return jnp.concatenate([r(states, controls, cparams) for r in self.rows])
+
+
+class _EgoRows(eqx.Module):
+    """The ego's private constraints and finite state bounds, in every branch; rows that
+    read only the ego's own state and controls are kept in branch 0 during shared steps
+    (constant 1, inactive, in the other branches)."""
+
+    base: Callable | None
+    lower: tuple[tuple[int, float], ...] = eqx.field(static=True)
+    upper: tuple[tuple[int, float], ...] = eqx.field(static=True)
+    branches: _Branches
+
+    def __call__(self, states, controls, cparams):
+        b = self.branches
+        own_only = self.base is not None and _reads_only_player0(
+            self.base, states, controls, _hypothesis(cparams.params, 0), b
+        )
+        out = []
+        for k in range(b.hypotheses):
+            xs, us, shared = b.view(states, controls, k)
+            if self.base is not None:
+                rows = self.base(xs, us, _hypothesis(cparams.params, k))
+                out.append(jnp.where(shared, 1.0, rows) if (k > 0 and own_only) else rows)
+            x = xs[0]
+            bounds = [x[i] - v for i, v in self.lower] + [v - x[i] for i, v in self.upper]
+            if bounds:
+                rows = jnp.stack(bounds)
+                out.append(jnp.where(shared, 1.0, rows) if k > 0 else rows)
+        return jnp.concatenate(out)
+
+
+def _reads_only_player0(fn, states, controls, params, branches: _Branches) -> bool:
+    """Whether `fn(states_t, controls_t, params)` of the base game depends on nothing
+    but player 0's state and controls (read from its jaxpr at trace time; conservative:
+    any primitive is taken to mix all its inputs)."""
+
+    def spec(a):
+        return jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))
+
+    b, n = branches, branches.n_players
+    xs, us, _ = b.view(states, controls, 0)
+    flat, tree = jax.tree_util.tree_flatten(jax.tree_util.tree_map(spec, (xs, us, params)))
+    jaxpr = jax.make_jaxpr(lambda *leaves: fn(*jax.tree_util.tree_unflatten(tree, leaves)))(
+        *flat
+    ).jaxpr
+    deps = {v: {i} for i, v in enumerate(jaxpr.invars)}
+    for eqn in jaxpr.eqns:
+        used = set()
+        for v in eqn.invars:
+            if not isinstance(v, Literal):
+                used |= deps.get(v, set())
+        for v in eqn.outvars:
+            deps[v] = used
+    reached = set()
+    for v in jaxpr.outvars:
+        if not isinstance(v, Literal):
+            reached |= deps.get(v, set())
+    return reached <= {0, n}  # leaf 0: player 0's state, leaf n: its controls
+
+
+class ContingencyGame(eqx.Module):
+    """A `K`-hypothesis contingency game over the ordinary game `base` (ego = player 0).
+
+    Attributes:
+        base: the ordinary game (any players, costs and constraints).
+        hypotheses: `K >= 1`.
+        unused_weight: weight of the decoupled quadratic that pins the unused controls
+            of branches `k >= 1` during shared steps to zero (does not change the
+            solution; only the conditioning of those rows).
+
+    Use `game` (the assembled `TrajectoryGame`, params `ContingencyParams`) with
+    `solve_game` / `solve_games`, `initial_state` to build its initial state, and
+    `branches` to read the per-hypothesis trajectories of a solution.
+    """
+
+    base: TrajectoryGame
+    hypotheses: int = eqx.field(static=True)
+    unused_weight: float = 1.0
+
+    def __check_init__(self):
+        if self.hypotheses < 1:
+            raise ValueError(f"ContingencyGame: hypotheses must be >= 1, got {self.hypotheses}")
+        if not self.unused_weight > 0:
+            raise ValueError(
+                f"ContingencyGame: unused_weight must be > 0, got {self.unused_weight}"
+            )
+
+    @property
+    def _branches(self) -> _Branches:
+        return _Branches(
+            hypotheses=self.hypotheses,
+            n_players=self.base.n_players,
+            ego_state=self.base.state_dims[0],
+            ego_control=self.base.control_dims[0],
+        )
+
+    @property
+    def game(self) -> TrajectoryGame:
+        """The assembled game (players as in the module docstring)."""
+        base, b, K = self.base, self._branches, self.hypotheses
+        ego = base.players[0]
+        dyn = _BranchedDynamics(
+            base=ego.dynamics,
+            branches=b,
+            state_dim=K * b.ego_state + 1,
+            control_dim=K * b.ego_control,
+        )
+        lo, hi = ego.state_bounds
+        lower = tuple((i, v) for i, v in enumerate(lo) if np.isfinite(v))
+        upper = tuple((i, v) for i, v in enumerate(hi) if np.isfinite(v))
+        has_rows = ego.constraints is not None or lower or upper
+        players = [
+            Player(
+                dynamics=dyn,
+                cost=_EgoCost(ego.cost, b, self.unused_weight),
+                constraints=_EgoRows(ego.constraints, lower, upper, b) if has_rows else None,
+                control_bounds=tuple(np.tile(np.asarray(v), K) for v in ego.control_bounds),
+            )
+        ]
+        for k in range(K):
+            for j in range(1, base.n_players):
+                p = base.players[j]
+                players.append(
+                    Player(
+                        dynamics=p.dynamics,
+                        cost=_BranchCost(p.cost, b, k),
+                        constraints=None
+                        if p.constraints is None
+                        else _BranchRows(p.constraints, b, k),
+                        state_bounds=p.state_bounds,
+                        control_bounds=p.control_bounds,
+                    )
+                )
+        shared = None
+        if base.shared_constraints is not None:
+            shared = _AllBranches(
+                tuple(_BranchRows(base.shared_constraints, b, k) for k in range(K))
+            )
+        return TrajectoryGame(
+            players=tuple(players), horizon=base.horizon, shared_constraints=shared
+        )
+
+    def initial_state(
+        self, state: Float[Array, " nx"], branching_time: int | Array
+    ) -> Float[Array, " nx_c"]:
+        """The assembled game's initial state from the base game's joint state `(nx,)`:
+        the ego's state in every branch, the countdown `t_b` (steps `0..T`; `0` gives
+        independent branches, `T` one shared ego plan), every other player's state in
+        every branch. Acts on one state; vmap for batches."""
+        base, K = self.base, self.hypotheses
+        parts = base.split_state(jnp.asarray(state))
+        tb = jnp.asarray(branching_time, dtype=parts[0].dtype).reshape(1)
+        out = [jnp.tile(parts[0], K), tb]
+        for _ in range(K):
+            out.extend(parts[1:])
+        return jnp.concatenate(out)
+
+    def branches(self, trajectory: Trajectory) -> Trajectory:
+        """The base game's trajectories of every branch (leading axis `K`): states
+        `(K, T + 1, nx_i)` and controls `(K, T, nu_i)`, the ego's being the controls that
+        drive each branch (branch 0's during the shared steps). Acts on one solution."""
+        b, K = self._branches, self.hypotheses
+        ego_x = trajectory.states[0]
+        countdown = ego_x[:-1, -1]  # before each step
+        ego_states = ego_x[:, :-1].reshape(-1, K, b.ego_state).transpose(1, 0, 2)
+        ego_u = jax.vmap(b.ego_controls)(trajectory.controls[0], countdown > 0.5)
+        states = [ego_states]
+        controls = [ego_u.transpose(1, 0, 2)]
+        for j in range(1, self.base.n_players):
+            states.append(jnp.stack([trajectory.states[b.player(k, j)] for k in range(K)]))
+            controls.append(jnp.stack([trajectory.controls[b.player(k, j)] for k in range(K)]))
+        return Trajectory(states=tuple(states), controls=tuple(controls))
+
+    def accept(self, rule: Callable[[Trajectory, PyTree], Array]) -> Callable:
+        """A base-game selection rule (`scenario.admissible`) for the assembled game:
+        a solution is admissible when every branch is, with its own hypothesis."""
+        return _AcceptBranches(self, rule)
+
+
+class _AcceptBranches(eqx.Module):
+    game: ContingencyGame
+    rule: Callable
+
+    def __call__(self, trajectory, cparams):
+        per = self.game.branches(trajectory)
+        ok = [
+            self.rule(
+                Trajectory(
+                    states=tuple(s[k] for s in per.states),
+                    controls=tuple(u[k] for u in per.controls),
+                ),
+                _hypothesis(cparams.params, k),
+            )
+            for k in range(self.game.hypotheses)
+        ]
+        return jnp.all(jnp.stack(ok))
