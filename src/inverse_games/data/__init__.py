@@ -2,7 +2,7 @@
 
 from ._dataset import Dataset, load_dataset
 from ._format import FORMAT, VERSION, DatasetError
-from ._generate import generate_dataset, scenario_config, scenario_from_config
+from ._generate import episode_keys, generate_dataset, scenario_config, scenario_from_config
 from ._windows import extract_windows, window_starts
 
 __all__ = [
@@ -10,6 +10,7 @@ __all__ = [
     "VERSION",
     "Dataset",
     "DatasetError",
+    "episode_keys",
     "extract_windows",
     "generate_dataset",
     "load_dataset",

@@ -518,13 +518,6 @@ def solve_game(
     z = None
     if warm_start is not None:
         z = warm_start.mcp.z if isinstance(warm_start, GameSolution) else jnp.asarray(warm_start)
-        n = game.n_controls
-        m = game.mcp_size(x0.dtype, params) - n
-        if z.shape != (n + m,):
-            raise ValueError(
-                f"solve_game: warm start has shape {z.shape}, expected ({n + m},) "
-                f"({n} controls + {m} multipliers)"
-            )
     _check_finite("initial_state", x0)
     _check_finite("params", params)
     _check_finite("warm_start", z)
@@ -546,6 +539,13 @@ def _solve_game(game, x0, params, z, solver, accept) -> GameSolution:
     # One compilation per (game, shapes, solver); eager calls reuse it.
     problem = game.gnep(params, x0.dtype)
     n = problem.n
+    # Checked here, at trace time, where the layout is known anyway: computing it eagerly
+    # re-traces every stage function on every call (milliseconds per call).
+    if z is not None and z.shape != (n + problem.m,):
+        raise ValueError(
+            f"solve_game: warm start has shape {z.shape}, expected ({n + problem.m},) "
+            f"({n} controls + {problem.m} multipliers)"
+        )
     u0, lam0 = (None, None) if z is None else (z[:n], z[n:])
     sol = solve_gnep(
         problem,
@@ -598,16 +598,8 @@ def solve_games(
                 f"solve_games: every params leaf needs a leading batch axis of {n_batch}, "
                 f"got shape {getattr(leaf, 'shape', ())}"
             )
-    one = jax.tree_util.tree_map(lambda a: a[0], params)
     if warm_starts is not None:
-        n = game.n_controls
-        m = game.mcp_size(x0.dtype, one) - n
         warm_starts = jnp.asarray(warm_starts)
-        if warm_starts.shape != (n_batch, n + m):
-            raise ValueError(
-                f"solve_games: warm_starts has shape {warm_starts.shape}, expected "
-                f"({n_batch}, {n + m})"
-            )
     return _solve_games(game, x0, params, warm_starts, slots, solver, structure, accept)
 
 
@@ -616,6 +608,11 @@ def _solve_games(game, x0, params, z, slots, solver, structure, accept) -> GameS
     one = jax.tree_util.tree_map(lambda a: a[0], params)
     problem = game.gnep(one, x0.dtype)
     n = problem.n
+    if z is not None and z.shape != (x0.shape[0], n + problem.m):
+        raise ValueError(
+            f"solve_games: warm_starts has shape {z.shape}, expected "
+            f"({x0.shape[0]}, {n + problem.m})"
+        )
     u0, lam0 = (None, None) if z is None else (z[:, :n], z[:, n:])
     sol = solve_gnep_batch(
         problem,

@@ -1,6 +1,30 @@
-"""Planning with a belief: hypotheses from posterior samples (more to come: contingency
-games and the paper's planners, issue 9)."""
+"""Planning with a belief (the paper's section "Uncertainty-Aware Motion Planning").
 
+- `BPinE`: posterior samples clustered by `kmeans` into hypotheses of a contingency game
+  (`inverse_games.games.ContingencyGame`).
+- `BMAP`: the heaviest cluster's mean in the ordinary game.
+- `StaticPrior` (St-BP): one sample of the learned prior for the whole episode.
+- `MaximumLikelihood` (R-MLE, BP-MLE): online maximum-likelihood inverse game by
+  projected gradient descent through the solver.
+- The oracle `inverse_games.simulation.GroundTruth` (GT) completes the paper's set.
+"""
+
+from ._belief import BMAP, BeliefCarry, BeliefModel, BeliefSettings, BPinE, StaticPrior
 from ._kmeans import Clusters, kmeans
+from ._mle import MaximumLikelihood, MLECarry, MLEConfig, flat_params, window_loss
 
-__all__ = ["Clusters", "kmeans"]
+__all__ = [
+    "BMAP",
+    "BPinE",
+    "BeliefCarry",
+    "BeliefModel",
+    "BeliefSettings",
+    "Clusters",
+    "MLECarry",
+    "MLEConfig",
+    "MaximumLikelihood",
+    "StaticPrior",
+    "flat_params",
+    "kmeans",
+    "window_loss",
+]

@@ -1,0 +1,155 @@
+"""Settings of the Monte Carlo planning study, validated on construction.
+
+A study's configuration is one `[study]` table (TOML or JSON, `load_study_config`), or
+keyword arguments of `StudyConfig`. Every key is checked: an unknown key (with the
+closest known one suggested), a value of the wrong type or out of range raises a
+`ConfigError` naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+
+from ..inference import ConfigError
+from ._table import PLANNERS
+
+
+class StudyConfig(eqx.Module):
+    """What the study runs (defaults: the paper's study, ../shared/reference).
+
+    Attributes:
+        trials: Monte Carlo trials (1500 in the paper); every planner plays every trial.
+        seed: trial `i`'s initial state and true goals come from `fold_in(seed, i)`
+            (`scenario.sample_episode`), and its planners' random numbers from
+            `fold_in(seed + 1, i)`, whatever the chunking.
+        chunk: trials simulated together in lockstep (one work unit: written as one file
+            when done, so an interruption loses at most the chunks in flight).
+        planners: which of `PLANNERS` to run (GT is always run: it defines the groups,
+            the collision threshold and the relative costs).
+        samples, hypotheses: posterior samples per step and k-means clusters of the
+            belief planners (1000 and 2).
+        branching_time: B-PinE's branching time: "horizon" (the authors'), "divergence"
+            or an integer step.
+        mle_steps: gradient steps per simulation step of R-MLE and BP-MLE (10).
+        steps: simulation steps per trial (0: the scenario's `episode_steps`, 76).
+    """
+
+    trials: int = 1500
+    seed: int = 0
+    chunk: int = 50
+    planners: tuple[str, ...] = PLANNERS
+    samples: int = 1000
+    hypotheses: int = 2
+    branching_time: str = "horizon"
+    mle_steps: int = 10
+    steps: int = 0
+
+    def __check_init__(self):
+        for name in ("trials", "chunk", "samples", "hypotheses", "mle_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"[study] {name}: must be a positive integer, got {value!r}")
+        for name in ("seed", "steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ConfigError(f"[study] {name}: must be an integer >= 0, got {value!r}")
+        unknown = [p for p in self.planners if p not in PLANNERS]
+        if unknown or not self.planners:
+            raise ConfigError(
+                f"[study] planners: unknown {unknown} (known: {list(PLANNERS)})"
+                if unknown
+                else "[study] planners: must name at least one planner"
+            )
+        if len(set(self.planners)) != len(self.planners):
+            raise ConfigError(f"[study] planners: repeated names in {list(self.planners)}")
+        tb = self.branching_time
+        if tb not in ("horizon", "divergence") and not (isinstance(tb, str) and tb.isdigit()):
+            raise ConfigError(
+                f"[study] branching_time: 'horizon', 'divergence' or a step number, got {tb!r}"
+            )
+
+    @property
+    def run_planners(self) -> tuple[str, ...]:
+        """The planners run, GT first (always included)."""
+        return ("GT",) + tuple(p for p in PLANNERS if p in self.planners and p != "GT")
+
+    @property
+    def branching(self) -> int | str:
+        tb = self.branching_time
+        return int(tb) if tb.isdigit() else tb
+
+    def to_dict(self) -> dict:
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+def study_config_from_dict(data: dict, *, source: str = "config", **overrides) -> StudyConfig:
+    """A `StudyConfig` from `{"study": {...}}` (or the bare table), then `overrides`
+    (command-line options; `None` values are ignored)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: must be a table")
+    table = data.get("study", data) if set(data) <= {"study"} else data
+    if set(data) - {"study"} and "study" in data:
+        raise ConfigError(f"{source}: unknown table(s) {sorted(set(data) - {'study'})}")
+    fields = {f.name: f for f in dataclasses.fields(StudyConfig)}
+    kwargs = {}
+    for key, value in {**table, **{k: v for k, v in overrides.items() if v is not None}}.items():
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"{source}: [study] unknown key {key!r}{hint} (known: {sorted(fields)})"
+            )
+        kwargs[key] = _coerce(key, fields[key].default, value, source)
+    try:
+        return StudyConfig(**kwargs)
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from None
+
+
+def _coerce(key: str, default: Any, value: Any, source: str) -> Any:
+    where = f"{source}: [study] {key}"
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{where}: must be a list of planner names, got {value!r}")
+        return tuple(value)
+    if isinstance(default, int):
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{where}: must be an integer, got {value!r}")
+        return value
+    if key == "branching_time" and isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: must be a string, got {value!r}")
+    return value
+
+
+def load_study_config(path: str | Path | None = None, **overrides) -> StudyConfig:
+    """Read a `.toml` or `.json` study configuration (`[study]` table) and apply
+    `overrides`; without a path, the defaults with `overrides`."""
+    if path is None:
+        return study_config_from_dict({}, source="options", **overrides)
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such configuration file")
+    text = path.read_text()
+    try:
+        if path.suffix == ".json":
+            data = json.loads(text)
+        elif path.suffix == ".toml":
+            data = tomllib.loads(text)
+        else:
+            raise ConfigError(f"{path}: configuration files are .toml or .json")
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigError(f"{path}: not valid {path.suffix[1:].upper()} ({err})") from None
+    return study_config_from_dict(data, source=str(path), **overrides)

@@ -1,0 +1,281 @@
+"""The Monte Carlo planning study: every planner on the same randomised trials.
+
+A study folder holds
+
+    study.json      settings (study configuration, scenario, the belief run's identity),
+                    and every finished chunk with its file, checksum and timing
+    chunks/         chunk-CCCCC.csv: the rows of every planner for one chunk of trials
+    trials.csv      all rows (written when every chunk is done)
+    summary.json    `summarise` of the rows (collision rates with Wilson intervals, ...)
+    table.md        the Markdown tables; figures/ the paper's figures
+
+Trial `i` draws its initial state and true goals with `fold_in(PRNGKey(seed), i)` (the
+scenario's `sample_episode`): the opponent plays the game with its true goal and the
+ego's true goal against the ego's actual motion (the simulator's opponent), and every
+planner meets the same trials. Chunks are simulated in lockstep; a short last chunk is
+padded with the following trial indices (simulated, then dropped), so every chunk has
+the same shapes (one compilation per process) and the same arithmetic wherever it runs:
+the same seed gives the same table with one process, several, or Ray. An interrupted
+study resumes: finished chunk files are verified by checksum and kept.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._io import atomic_path
+from .._parallel import run_tasks
+from ..data import episode_keys, scenario_config
+from ..inference import TrainedRun
+from ..planning import BMAP, BeliefSettings, BPinE, MaximumLikelihood, StaticPrior
+from ..scenarios import AbstractScenario
+from ..simulation import AbstractPlanner, simulate
+from ._config import StudyConfig
+from ._csv import read_trials_csv, write_trials_csv
+from ._metrics import adapter_for, trial_metrics
+from ._plots import plot_study
+from ._summary import markdown_table, summarise
+from ._table import collision_threshold, trial_table
+
+STUDY_FILE = "study.json"
+VERSION = 1
+
+
+class StudyError(ValueError):
+    """A study folder that cannot be used (another configuration, a corrupt file)."""
+
+
+def make_planners(
+    scenario: AbstractScenario, model, config: StudyConfig
+) -> dict[str, AbstractPlanner | None]:
+    """The study's planners by name (`None` for GT: the ego then plays the true game in
+    the simulator's shared solve, which is exactly the GT planner)."""
+    settings = BeliefSettings(samples=config.samples, hypotheses=config.hypotheses)
+    build = {
+        "GT": lambda: None,
+        "B-PinE": lambda: BPinE(scenario, model, settings, branching_time=config.branching),
+        "B-MAP": lambda: BMAP(scenario, model, settings),
+        "R-MLE": lambda: MaximumLikelihood.uniform(scenario, steps=config.mle_steps),
+        "BP-MLE": lambda: MaximumLikelihood.from_prior(scenario, model, steps=config.mle_steps),
+        "St-BP": lambda: StaticPrior(scenario, model),
+    }
+    return {name: build[name]() for name in config.run_planners}
+
+
+def trial_inputs(scenario: AbstractScenario, seed: int, start: int, stop: int):
+    """Initial states `(n, nx)` and true parameters of trials `[start, stop)`."""
+    return scenario.sample_episodes(episode_keys(seed, start, stop))
+
+
+def run_chunk(
+    scenario: AbstractScenario,
+    model,
+    config: StudyConfig,
+    index: int,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Simulate chunk `index` with every planner: `{"rows": [...], "seconds": {planner:
+    wall seconds}}` (rows of `trial_table`; their `collision` is recomputed with the
+    whole study's threshold when the chunks are merged)."""
+    start = index * config.chunk
+    stop = min(start + config.chunk, config.trials)
+    x0, params = trial_inputs(scenario, config.seed, start, start + config.chunk)
+    keys = episode_keys(config.seed + 1, start, start + config.chunk)
+    steps = config.steps or scenario.episode_steps
+    metrics, seconds, groups = {}, {}, None
+    for name, planner in make_planners(scenario, model, config).items():
+        tic = time.perf_counter()
+        batch = simulate(scenario, x0, params, steps=steps, planner=planner, key=keys[0])
+        batch = jax.tree_util.tree_map(lambda a, n=stop - start: a[:n], batch)
+        metrics[name] = trial_metrics(scenario, batch, groups=groups)
+        if name == "GT":
+            groups = metrics[name].group
+        seconds[name] = time.perf_counter() - tic
+        if progress is not None:
+            progress(name)
+    rows = trial_table(metrics, trials=range(start, stop))
+    return {"rows": rows, "seconds": seconds}
+
+
+def _chunk_task(scenario, model, config_dict, index):
+    """A chunk as a picklable work unit (for worker processes and Ray)."""
+    return run_chunk(scenario, model, StudyConfig(**_from_dict(config_dict)), index)
+
+
+def _from_dict(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _settings(run: TrainedRun, config: StudyConfig) -> dict:
+    return {
+        "version": VERSION,
+        "scenario": scenario_config(run.scenario),
+        "run": {"folder": str(run.folder), "model_sha256": run.info["model"]["sha256"]},
+        "config": config.to_dict(),
+        "x64": bool(jax.config.jax_enable_x64),
+    }
+
+
+def _read_study(out: Path) -> dict | None:
+    path = out / STUDY_FILE
+    if not path.exists():
+        return None
+    try:
+        info = json.loads(path.read_text())
+        info["settings"], info["chunks"]  # noqa: B018 - the keys must exist
+    except (json.JSONDecodeError, KeyError, TypeError):
+        raise StudyError(f"{path}: not a study file (corrupt or foreign)") from None
+    return info
+
+
+def _check_same(path: Path, old: dict, new: dict) -> None:
+    """Refuse to resume a study with other settings, naming what differs."""
+    diffs = []
+    for key in ("version", "scenario", "x64"):
+        if old.get(key) != new.get(key):
+            diffs.append(f"{key}: {old.get(key)!r} -> {new.get(key)!r}")
+    if old.get("run", {}).get("model_sha256") != new["run"]["model_sha256"]:
+        before = old.get("run", {}).get("folder")
+        diffs.append(f"belief model: run {before} -> {new['run']['folder']}")
+    oc, nc = old.get("config", {}), new["config"]
+    for key in sorted(set(oc) | set(nc)):
+        if oc.get(key) != nc.get(key):
+            diffs.append(f"{key}: {oc.get(key)!r} -> {nc.get(key)!r}")
+    if diffs:
+        raise StudyError(
+            f"{path}: the study there was made with other settings ({'; '.join(diffs)}); "
+            "use another --out folder, or the same settings to resume"
+        )
+
+
+def run_study(
+    run: TrainedRun,
+    out: str | Path,
+    config: StudyConfig | None = None,
+    *,
+    workers: int = 1,
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run (or resume) the study of `run`'s belief model in folder `out`.
+
+    Args:
+        run: a trained belief run (`load_run`), of a scenario the study can group
+            (the intersection; another scenario raises naming it).
+        out: the study folder (created; an existing one is resumed if its settings
+            match, refused naming the difference otherwise).
+        config: `StudyConfig` (default: the paper's 1500 trials).
+        workers: chunks simulated at once, in worker processes (or Ray CPUs with
+            `ray_address="local"`).
+        ray_address: run the chunks as Ray tasks (see `inverse_games._parallel`).
+        progress: a progress bar over chunks.
+
+    Returns:
+        The summary (`summarise` of all rows), also written to `summary.json`.
+    """
+    config = StudyConfig() if config is None else config
+    scenario = run.scenario
+    try:
+        adapter_for(scenario)
+    except TypeError as err:
+        raise StudyError(
+            f"run {run.folder} is a {scenario.name!r} run; the study groups and measures "
+            f"intersection trials only ({err})"
+        ) from None
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = _settings(run, config)
+    info = _read_study(out)
+    if info is None:
+        info = {"settings": settings, "chunks": {}}
+    else:
+        _check_same(out / STUDY_FILE, info["settings"], settings)
+    n_chunks = -(-config.trials // config.chunk)
+    done = {}
+    for key, entry in info["chunks"].items():
+        path = out / entry["file"]
+        if path.is_file() and _sha256(path) == entry["sha256"]:
+            done[int(key)] = entry
+    info["chunks"] = {str(k): v for k, v in sorted(done.items())}
+    _write_json(out / STUDY_FILE, info)
+    todo = [i for i in range(n_chunks) if i not in done]
+    bar = _bar(n_chunks, len(done), progress)
+
+    def record(task, result):
+        index = task[-1]
+        path = out / "chunks" / f"chunk-{index:05d}.csv"
+        write_trials_csv(path, result["rows"])
+        info["chunks"][str(index)] = {
+            "file": str(path.relative_to(out)),
+            "sha256": _sha256(path),
+            "seconds": result["seconds"],
+        }
+        _write_json(out / STUDY_FILE, info)
+        if bar is not None:
+            bar.update(1)
+
+    tasks = [(scenario, run.model, config.to_dict(), i) for i in todo]
+    try:
+        run_tasks(_chunk_task, tasks, on_result=record, workers=workers, ray_address=ray_address)
+    finally:
+        if bar is not None:
+            bar.close()
+    return finish_study(out)
+
+
+def finish_study(out: str | Path) -> dict:
+    """Merge a complete study's chunks: `trials.csv` (collisions with the study's
+    threshold), `summary.json`, `table.md` and the figures. Returns the summary."""
+    out = Path(out)
+    info = _read_study(out)
+    if info is None:
+        raise StudyError(f"{out}: no {STUDY_FILE} (not a study folder)")
+    config = StudyConfig(**_from_dict(info["settings"]["config"]))
+    n_chunks = -(-config.trials // config.chunk)
+    missing = [i for i in range(n_chunks) if str(i) not in info["chunks"]]
+    if missing:
+        raise StudyError(f"{out}: chunks {missing} are not done yet; run the study to finish")
+    rows = []
+    for i in range(n_chunks):
+        rows.extend(read_trials_csv(out / info["chunks"][str(i)]["file"]))
+    threshold = collision_threshold(rows)
+    for row in rows:
+        row["collision"] = bool(row["min_distance"] < threshold)
+    write_trials_csv(out / "trials.csv", rows)
+    summary = summarise(rows, threshold=threshold)
+    _write_json(out / "summary.json", summary)
+    with atomic_path(out / "table.md") as tmp:
+        tmp.write_text(markdown_table(summary))
+    plot_study(rows, summary, out / "figures")
+    return summary
+
+
+def _write_json(path: Path, data) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1, default=_json_default) + "\n")
+
+
+def _json_default(x):
+    if isinstance(x, np.generic | jnp.ndarray | np.ndarray):
+        return np.asarray(x).tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def _bar(total: int, initial: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc="study", unit="chunk")

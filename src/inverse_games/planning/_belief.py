@@ -1,0 +1,344 @@
+"""Planners that use a learned belief: B-PinE, B-MAP and St-BP (the paper's section
+"Uncertainty-Aware Motion Planning").
+
+- `BPinE`: at every step, posterior samples from the belief model given the last
+  observed window, clustered by k-means into `K` hypotheses (cluster shares and means),
+  planned against with a `K`-hypothesis contingency game.
+- `BMAP`: the same clusters, but only the heaviest one's mean, in the ordinary game.
+- `StaticPrior` (St-BP): one sample of the learned prior per episode, kept throughout.
+
+Before a full observation window exists (the first `T` steps) the belief is the learned
+prior (samples of `model.sample_prior`).
+
+Common random numbers: each episode draws its posterior samples and k-means seeds with
+the same key at every step (a key fixed when the episode starts). The samples are then a
+smooth function of the observed window, so the hypotheses move smoothly from step to
+step and the warm-started solves stay short; fresh keys every step made the clusters of
+a unimodal posterior jitter by their sampling noise.
+
+A belief model is anything with `sample_posterior(observation (k,), n, *, key) -> (n, d)`
+and `sample_prior(n, *, key) -> (n, d)` in the scenario's hidden units (a trained
+`inverse_games.inference.StructuredVAE`, or a user's own), so that other belief models
+(particle filters, multi-modal VAEs) plug into the same planners.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Literal, Protocol
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int, PRNGKeyArray, PyTree
+
+from ..games import ContingencyGame, ContingencyParams, solve_games
+from ..scenarios import AbstractScenario
+from ..simulation import STEP_SOLVER, AbstractPlanner, Belief, GameCarry, Plan, solve_plan
+from ..solver import SemismoothNewton
+from ._kmeans import kmeans
+from ._mle import flat_params
+
+
+class BeliefModel(Protocol):
+    def sample_posterior(self, observation: Array, n: int, *, key: PRNGKeyArray) -> Array: ...
+
+    def sample_prior(self, n: int, *, key: PRNGKeyArray) -> Array: ...
+
+
+class BeliefSettings(eqx.Module):
+    """Shared settings of the belief planners.
+
+    Attributes:
+        samples: posterior samples per step (1000 in the paper).
+        hypotheses: k-means clusters `K` (2 in the paper).
+        kmeans_iterations, kmeans_restarts: Lloyd iterations and k-means++ restarts.
+        solver: options of the game solves.
+    """
+
+    samples: int = eqx.field(default=1000, static=True)
+    hypotheses: int = eqx.field(default=2, static=True)
+    kmeans_iterations: int = eqx.field(default=30, static=True)
+    kmeans_restarts: int = eqx.field(default=4, static=True)
+    solver: SemismoothNewton = STEP_SOLVER
+
+    def __check_init__(self):
+        if self.hypotheses < 1:
+            raise ValueError(f"belief planner: hypotheses must be >= 1, got {self.hypotheses}")
+        if self.samples < self.hypotheses:
+            raise ValueError(
+                f"belief planner: samples ({self.samples}) must be >= hypotheses "
+                f"({self.hypotheses})"
+            )
+        if self.kmeans_iterations < 1 or self.kmeans_restarts < 1:
+            raise ValueError("belief planner: kmeans_iterations and kmeans_restarts must be >= 1")
+
+
+def _observation(scenario, history, dtype):
+    """`(E, k)` flattened observation of the last window, and whether it exists."""
+    _, seen = history.window(scenario.horizon)
+    obs = jax.vmap(scenario.observe)(seen).reshape(seen.shape[0], -1)
+    return obs.astype(dtype), history.has_window(scenario.horizon)
+
+
+@eqx.filter_jit
+def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys):
+    """Posterior (or, before the first window, prior) samples of every episode clustered
+    into `K` hypotheses `(E, K, d)` with weights `(E, K)`, aligned with `previous`
+    hypotheses (the permutation closest to them) so that warm starts stay with their
+    branch."""
+    dtype = previous.dtype
+    obs, has = _observation(scenario, history, model_dtype(model))
+
+    def one(y, key):
+        k = jax.random.split(key, 3)
+        post = model.sample_posterior(y, settings.samples, key=k[0])
+        prior = model.sample_prior(settings.samples, key=k[1])
+        points = jnp.where(has, post, prior).astype(dtype)
+        c = kmeans(
+            points,
+            settings.hypotheses,
+            key=k[2],
+            iterations=settings.kmeans_iterations,
+            restarts=settings.kmeans_restarts,
+        )
+        return c.centres, c.weights
+
+    centres, weights = jax.vmap(one)(obs, keys)
+    return _align(centres, weights, previous)
+
+
+def model_dtype(model) -> jnp.dtype:
+    leaves = [x for x in jax.tree_util.tree_leaves(model) if eqx.is_inexact_array(x)]
+    return leaves[0].dtype if leaves else jnp.result_type(float)
+
+
+def _align(centres, weights, previous):
+    """Reorder each episode's clusters by the permutation nearest to `previous`."""
+    k = centres.shape[1]
+    perms = jnp.asarray(list(itertools.permutations(range(k))))  # (k!, k)
+
+    def one(c, w, p):
+        cost = jax.vmap(lambda perm: jnp.sum((c[perm] - p) ** 2))(perms)
+        perm = perms[jnp.argmin(cost)]
+        return c[perm], w[perm]
+
+    return jax.vmap(one)(centres, weights, previous)
+
+
+class BeliefCarry(eqx.Module):
+    """Carry of the belief planners: the episodes' flat known parameters `(E, P)`, the
+    warm start `(E, n_z)`, the last hypotheses `(E, K, d)`, branching times `(E,)` and
+    the episodes' sampling keys `(E, ...)` (common random numbers)."""
+
+    known: Float[Array, "E P"]
+    warm: Float[Array, "E n_z"]
+    hypotheses: Float[Array, "E K d"]
+    branching: Int[Array, " E"]
+    keys: Array
+
+
+def _initial_hypotheses(scenario, n_ep, k, dtype):
+    """Spread over the hidden box (only to order the first clusters)."""
+    lo, hi = (jnp.asarray(b, dtype) for b in scenario.hidden_box)
+    frac = (jnp.arange(k, dtype=dtype) + 0.5) / k
+    return jnp.broadcast_to(lo + frac[:, None] * (hi - lo), (n_ep, k, lo.shape[0]))
+
+
+class BPinE(AbstractPlanner):
+    """B-PinE: a contingency game over `K` hypotheses clustered from posterior samples.
+
+    Attributes:
+        scenario: the scenario (its game is the base of the contingency game).
+        model: a belief model (see the module docstring).
+        settings: `BeliefSettings`.
+        branching_time: `"horizon"` (default, as the authors' code: all ego controls
+            shared, one plan robust to every hypothesis), an int `0..T`, or
+            `"divergence"`: the first step at which the opponent's plans under the
+            hypotheses, predicted by the previous step's contingency solution, are more
+            than `divergence_distance` apart (when an observer could tell them apart; the
+            contingency-games paper's idea of branching when the belief resolves), at
+            least 1.
+        divergence_distance: the distance of `"divergence"` (scenario length units).
+        min_weight: hypothesis weights are floored at this and renormalised: a branch
+            of nearly zero weight has a nearly zero cost Hessian after branching.
+    """
+
+    scenario: AbstractScenario
+    model: PyTree
+    settings: BeliefSettings = BeliefSettings()
+    branching_time: int | Literal["horizon", "divergence"] = eqx.field(
+        default="horizon", static=True
+    )
+    divergence_distance: float = 0.05
+    min_weight: float = 0.01
+
+    def __check_init__(self):
+        T = self.scenario.horizon
+        if isinstance(self.branching_time, str):
+            if self.branching_time not in ("horizon", "divergence"):
+                raise ValueError(
+                    "BPinE: branching_time must be 'horizon', 'divergence' or an int in "
+                    f"0..{T}, got {self.branching_time!r}"
+                )
+        elif not 0 <= int(self.branching_time) <= T:
+            raise ValueError(f"BPinE: branching_time must be in 0..{T}, got {self.branching_time}")
+        if not 0 <= self.min_weight < 1 / self.settings.hypotheses:
+            raise ValueError(f"BPinE: min_weight must be in [0, 1/K), got {self.min_weight}")
+
+    @property
+    def contingency(self) -> ContingencyGame:
+        return ContingencyGame(self.scenario.game(), self.settings.hypotheses)
+
+    def _tb0(self) -> int:
+        return (
+            self.scenario.horizon
+            if isinstance(self.branching_time, str)
+            else int(self.branching_time)
+        )
+
+    def init(self, scenario, initial_states, true_params, *, key):
+        del scenario
+        n_ep, dtype = initial_states.shape[0], initial_states.dtype
+        known = flat_params(true_params)
+        hyps = _initial_hypotheses(self.scenario, n_ep, self.settings.hypotheses, dtype)
+        one = self._params(known[:1], hyps[:1], jnp.full((1, hyps.shape[1]), 1.0 / hyps.shape[1]))
+        one = jax.tree_util.tree_map(lambda a: a[0], one)
+        n_z = self.contingency.game.mcp_size(dtype, one)
+        return BeliefCarry(
+            known=known,
+            warm=jnp.zeros((n_ep, n_z), dtype),
+            hypotheses=hyps,
+            branching=jnp.full((n_ep,), self._tb0(), jnp.int32),
+            keys=jax.random.split(key, n_ep),
+        )
+
+    def _params(self, known, hypotheses, weights) -> ContingencyParams:
+        w = jnp.maximum(weights, self.min_weight)
+        w = w / jnp.sum(w, axis=-1, keepdims=True)
+        params = jax.vmap(jax.vmap(self.scenario.with_hidden, in_axes=(None, 0)))(known, hypotheses)
+        return ContingencyParams(weights=w, params=params)
+
+    def plan(self, carry, history, *, key):
+        del key  # common random numbers: the episode's own keys
+        hyps, weights = _cluster(
+            self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys
+        )
+        cgame = self.contingency
+        x = jax.vmap(cgame.initial_state)(history.current, carry.branching)
+        sol = solve_games(
+            cgame.game,
+            x,
+            self._params(carry.known, hyps, weights),
+            warm_starts=carry.warm,
+            solver=self.settings.solver,
+            accept=cgame.accept(self.scenario.admissible),
+        )
+        return _bpine_outputs(self, sol, carry, hyps, weights)
+
+
+@eqx.filter_jit
+def _bpine_outputs(planner: BPinE, sol, carry, hyps, weights):
+    cgame = planner.contingency
+    branches = jax.vmap(cgame.branches)(sol.trajectory)
+    ok = sol.converged
+    # The executed plan: the heaviest branch (identical to all others up to t_b).
+    heaviest = jnp.argmax(weights, axis=1)
+    ego = jnp.take_along_axis(branches.controls[0], heaviest[:, None, None, None], axis=1)[:, 0]
+    warm = jnp.where(ok[:, None], jax.vmap(lambda s: s.shifted())(sol), carry.warm)
+    branching = carry.branching
+    if planner.branching_time == "divergence":
+        opp = branches.states[1][..., 1:, :2]  # (E, K, T, 2)
+        spread = jnp.max(jnp.linalg.norm(opp - opp[:, :1], axis=-1), axis=1)  # (E, T)
+        apart = spread > planner.divergence_distance
+        first = jnp.where(jnp.any(apart, axis=1), jnp.argmax(apart, axis=1) + 1, spread.shape[1])
+        # The prediction is one step old at the next solve.
+        branching = jnp.where(ok, jnp.maximum(first - 1, 1), branching).astype(jnp.int32)
+    plan = Plan(
+        controls=ego,
+        ok=ok,
+        belief=Belief(hypotheses=hyps, weights=weights),
+        iterations=sol.iterations,
+    )
+    carry = BeliefCarry(
+        known=carry.known, warm=warm, hypotheses=hyps, branching=branching, keys=carry.keys
+    )
+    return plan, carry
+
+
+class BMAP(AbstractPlanner):
+    """B-MAP: the heaviest k-means cluster's mean as a point estimate, in the ordinary
+    game (same clustering as `BPinE`)."""
+
+    scenario: AbstractScenario
+    model: PyTree
+    settings: BeliefSettings = BeliefSettings()
+
+    def init(self, scenario, initial_states, true_params, *, key):
+        del scenario
+        n_ep, dtype = initial_states.shape[0], initial_states.dtype
+        one = jax.tree_util.tree_map(lambda a: a[0], true_params)
+        n_z = self.scenario.game().mcp_size(dtype, one)
+        return (
+            GameCarry(params=true_params, warm=jnp.zeros((n_ep, n_z), dtype)),
+            flat_params(true_params),
+            _initial_hypotheses(self.scenario, n_ep, self.settings.hypotheses, dtype),
+            jax.random.split(key, n_ep),
+        )
+
+    def plan(self, carry, history, *, key):
+        del key  # common random numbers, as in BPinE
+        game_carry, known, previous, keys = carry
+        hyps, weights = _cluster(self.model, self.settings, self.scenario, history, previous, keys)
+        estimate, params = _map_params(self.scenario, known, hyps, weights)
+        belief = Belief(hypotheses=estimate[:, None], weights=jnp.ones_like(weights[:, :1]))
+        plan, game_carry = solve_plan(
+            self.scenario,
+            GameCarry(params=params, warm=game_carry.warm),
+            history.current,
+            belief,
+            self.settings.solver,
+        )
+        return plan, (game_carry, known, hyps, keys)
+
+
+@eqx.filter_jit
+def _map_params(scenario, known, hyps, weights):
+    best = jnp.argmax(weights, axis=1)
+    estimate = jnp.take_along_axis(hyps, best[:, None, None], axis=1)[:, 0]
+    return estimate, jax.vmap(scenario.with_hidden)(known, estimate)
+
+
+class StaticPrior(AbstractPlanner):
+    """St-BP: one sample of the learned prior per episode, drawn at the start and kept
+    for the whole episode, in the ordinary game."""
+
+    scenario: AbstractScenario
+    model: PyTree
+    solver: SemismoothNewton = STEP_SOLVER
+
+    def init(self, scenario, initial_states, true_params, *, key):
+        del scenario
+        n_ep, dtype = initial_states.shape[0], initial_states.dtype
+        goals = _prior_draws(self.model, n_ep, key).astype(dtype)
+        params = jax.vmap(self.scenario.with_hidden)(flat_params(true_params), goals)
+        one = jax.tree_util.tree_map(lambda a: a[0], params)
+        n_z = self.scenario.game().mcp_size(dtype, one)
+        return GameCarry(params=params, warm=jnp.zeros((n_ep, n_z), dtype)), goals
+
+    def plan(self, carry, history, *, key):
+        del key
+        game_carry, goals = carry
+        belief = Belief(
+            hypotheses=goals[:, None], weights=jnp.ones(goals.shape[:1] + (1,), goals.dtype)
+        )
+        plan, game_carry = solve_plan(
+            self.scenario, game_carry, history.current, belief, self.solver
+        )
+        return plan, (game_carry, goals)
+
+
+@eqx.filter_jit
+def _prior_draws(model, n_ep, key):
+    keys = jax.random.split(key, n_ep)
+    return jax.vmap(lambda k: model.sample_prior(1, key=k)[0])(keys)
