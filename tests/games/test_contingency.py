@@ -97,6 +97,25 @@ def test_ego_branches_share_controls_until_the_branching_time(tb, ordinary):
         assert np.abs(u[0] - np.asarray(ordinary[name].controls[0])).max() > 1e-3
 
 
+def test_shared_plan_game_equals_branching_at_the_horizon():
+    """The single-plan assembly (one ego copy, no countdown) is the same game as
+    branching at T."""
+    shared = ContingencyGame(BASE, 2, shared_plan=True)
+    cp = ContingencyParams(weights=WEIGHTS, params=jnp.stack((LEFT, STRAIGHT)))
+    sol = jax.jit(lambda x, p: solve_game(shared.game, x, p, solver=TIGHT))(
+        shared.initial_state(X), cp
+    )
+    assert bool(sol.converged)
+    assert shared.game.n_controls == 3 * T * 2  # 90 unknowns instead of 120
+    _, ref = contingency(T, (LEFT, STRAIGHT))
+    got = shared.branches(sol.trajectory)
+    for i in range(2):
+        np.testing.assert_allclose(got.states[i], ref.states[i], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(got.controls[i], ref.controls[i], rtol=0, atol=1e-8)
+    with pytest.raises(ValueError, match="no branching time"):
+        shared.initial_state(X, 3)
+
+
 def _ego_weighted_cost_and_rows(tb, hyps, weights, opponent_controls):
     """The ego's problem written directly with the *base* game: decision = shared
     controls for t < t_b and one control sequence per branch after; cost = weighted sum

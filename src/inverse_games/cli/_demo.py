@@ -4,7 +4,10 @@ Now: (1) solve the intersection game for a left-turning and a straight-going opp
 draw both equilibria; (2) simulate a small receding-horizon dataset, write it in the
 dataset format, and animate one episode with both agents' plans; (3) the belief: the
 pretrained structured VAE's posterior along a left-turn episode of that dataset and its
-learned prior; (4) a short training of a fresh VAE on the demo dataset.
+learned prior; (4) a short training of a fresh VAE on the demo dataset; (5) planning with
+the belief: a short Monte Carlo study of the six planners (GT, B-PinE, B-MAP, R-MLE,
+BP-MLE, St-BP) with the pretrained VAE, and a picture of B-PinE's hypotheses and
+contingency branches along one left-turn trial.
 """
 
 from __future__ import annotations
@@ -41,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=1,
         help="epochs of the short VAE training on the demo dataset (default 1; 0 skips it)",
+    )
+    parser.add_argument(
+        "--study-trials",
+        type=int,
+        default=6,
+        help="trials of the short planning study (default 6; 0 skips the planning part)",
     )
     parser.add_argument(
         "--collision",
@@ -140,6 +149,12 @@ def run(args: argparse.Namespace) -> int:
             _belief_part(config, out)
         if args.train_epochs > 0:
             _training_part(out, args.train_epochs)
+    if args.study_trials < 0:
+        raise ValueError(f"--study-trials must be >= 0, got {args.study_trials}")
+    if args.study_trials > 0 and config.collision == "soft":
+        from ._demo_planning import planning_part
+
+        planning_part(out, args.study_trials)
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 from pathlib import Path
 
@@ -55,7 +56,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="chunks simulated at once, one process each; the files do not depend on it "
         "(default: one per CPU on a CPU backend, here "
         f"{os.cpu_count() or 1}; 1 on an accelerator, where processes would compete for "
-        "its memory)",
+        "its memory; one per CPU with --ray-address local, whose tasks get no GPU)",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDRESS",
+        help="simulate the chunks as Ray tasks (needs the ray extra: pip install "
+        "'inverse-games[ray]'): 'local' starts a Ray on this machine with --workers CPUs, "
+        "'auto' joins the cluster this machine belongs to, ray://HOST:PORT a remote one; "
+        "this process writes every shard, and the files are the same as without Ray",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -72,6 +82,14 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f"--val-fraction must lie in [0, 1), got {args.val_fraction}")
     if not args.noise >= 0:
         raise ValueError(f"--noise must be >= 0, got {args.noise}")
+    if args.ray_address is not None:
+        if not args.ray_address.strip():
+            raise ValueError("--ray-address: give 'local', 'auto' or ray://HOST:PORT")
+        if importlib.util.find_spec("ray") is None:
+            raise ValueError(
+                "--ray-address needs Ray, which is not installed here: "
+                "pip install 'inverse-games[ray]'"
+            )
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(
@@ -94,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = SCENARIOS[args.scenario]()
     workers = args.workers
     if workers is None:
-        workers = (os.cpu_count() or 1) if jax.default_backend() == "cpu" else 1
+        # Ray's tasks get no GPU (they run on CPU whatever this process uses).
+        on_cpu = jax.default_backend() == "cpu" or args.ray_address is not None
+        workers = (os.cpu_count() or 1) if on_cpu else 1
     out = generate_dataset(
         scenario,
         args.out,
@@ -105,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         val_fraction=args.val_fraction,
         progress=not args.quiet,
         workers=workers,
+        ray_address=args.ray_address,
     )
     summary = load_dataset(out).summary()
     print(", ".join(f"{k}={v}" for k, v in summary.items()))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import _demo, _generate, _posterior, _show, _train
+from . import _demo, _evaluate, _generate, _posterior, _show, _train
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,12 +41,23 @@ def _parser() -> argparse.ArgumentParser:
     post = sub.add_parser("posterior", help="plot a trained run's posterior along one episode")
     _posterior.add_arguments(post)
     post.set_defaults(run=_posterior.run)
+    ev = sub.add_parser(
+        "evaluate",
+        help="Monte Carlo study of the planners with a trained belief (resumable)",
+        description="Run GT, B-PinE, B-MAP, R-MLE, BP-MLE and St-BP on the same randomised "
+        "trials and report collision rates (Wilson intervals), costs relative to GT and "
+        "figures. Every chunk of trials is recorded as soon as it is done; after Ctrl-C or "
+        "a crash the same command resumes with the chunks left.",
+    )
+    _evaluate.add_arguments(ev)
+    ev.set_defaults(run=_evaluate.run)
     return parser
 
 
 _RESUME = {
     "generate": "; the shards written so far are kept: run the same command again to resume",
     "train": "; a checkpoint was written: run the same command again to resume",
+    "evaluate": "; finished chunks are kept: run the same command again to resume",
 }
 
 

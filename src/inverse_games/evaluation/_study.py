@@ -227,11 +227,16 @@ def run_study(
             bar.update(1)
 
     tasks = [(scenario, run.model, config.to_dict(), i) for i in todo]
+    tic = time.perf_counter()
     try:
         run_tasks(_chunk_task, tasks, on_result=record, workers=workers, ray_address=ray_address)
     finally:
         if bar is not None:
             bar.close()
+        # Wall time of the work, summed over resumed sessions (for the benchmarks).
+        info["wall_s"] = info.get("wall_s", 0.0) + time.perf_counter() - tic
+        info["workers"] = workers if ray_address is None else f"ray:{ray_address}:{workers}"
+        _write_json(out / STUDY_FILE, info)
     return finish_study(out)
 
 

@@ -74,6 +74,7 @@ class _Branches(eqx.Module):
     n_players: int = eqx.field(static=True)
     ego_state: int = eqx.field(static=True)
     ego_control: int = eqx.field(static=True)
+    branched: bool = eqx.field(default=True, static=True)
 
     def player(self, k: int, j: int) -> int:
         """Assembled index of base player `j >= 1` in branch `k`."""
@@ -92,9 +93,13 @@ class _Branches(eqx.Module):
         """Branch `k` of the assembled stage arguments, as the base game's
         `(states_t, controls_t)` tuples, and whether the step was shared."""
         ego = states[0]
-        shared = self.shared_after(ego[-1])
-        x0 = ego[k * self.ego_state : (k + 1) * self.ego_state]
-        u0 = self.ego_controls(controls[0], shared)[k]
+        if self.branched:
+            shared = self.shared_after(ego[-1])
+            x0 = ego[k * self.ego_state : (k + 1) * self.ego_state]
+            u0 = self.ego_controls(controls[0], shared)[k]
+        else:  # one plan for every branch
+            shared = jnp.ones((), bool)
+            x0, u0 = ego, controls[0]
         xs = (x0,) + tuple(states[self.player(k, j)] for j in range(1, self.n_players))
         us = (u0,) + tuple(controls[self.player(k, j)] for j in range(1, self.n_players))
         return xs, us, shared
@@ -128,6 +133,8 @@ class _EgoCost(eqx.Module):
         for k in range(b.hypotheses):
             xs, us, shared = b.view(states, controls, k)
             total = total + cparams.weights[k] * self.base(xs, us, _hypothesis(cparams.params, k))
+        if not b.branched:
+            return total
         # Branch k >= 1's own controls of a shared step drive nothing: pin them to zero.
         shared = b.shared_after(states[0][-1])
         unused = jnp.sum(controls[0].reshape(b.hypotheses, b.ego_control)[1:] ** 2)
@@ -185,14 +192,18 @@ class _EgoRows(eqx.Module):
         out = []
         for k in range(b.hypotheses):
             xs, us, shared = b.view(states, controls, k)
-            if self.base is not None:
+            if self.base is not None and not (k > 0 and own_only and not b.branched):
                 rows = self.base(xs, us, _hypothesis(cparams.params, k))
                 out.append(jnp.where(shared, 1.0, rows) if (k > 0 and own_only) else rows)
+            if not b.branched:
+                continue  # the state bounds are the ego player's own (not repeated)
             x = xs[0]
             bounds = [x[i] - v for i, v in self.lower] + [v - x[i] for i, v in self.upper]
             if bounds:
                 rows = jnp.stack(bounds)
                 out.append(jnp.where(shared, 1.0, rows) if k > 0 else rows)
+        if not out:  # a shared plan whose only rows are own-state rows of branch 0 ...
+            return jnp.zeros((0,), states[0].dtype)
         return jnp.concatenate(out)
 
 
@@ -234,6 +245,12 @@ class ContingencyGame(eqx.Module):
         unused_weight: weight of the decoupled quadratic that pins the unused controls
             of branches `k >= 1` during shared steps to zero (does not change the
             solution; only the conditioning of those rows).
+        shared_plan: the branching time is the horizon, for good: the ego has one plan
+            for every hypothesis (the authors' setting) and the assembled game keeps a
+            single copy of the ego (its state, controls, and own-state rows), with no
+            countdown. Same solution as `t_b = T` of the branched game, with 90 instead
+            of 120 unknowns on the intersection; `initial_state` then takes no branching
+            time.
 
     Use `game` (the assembled `TrajectoryGame`, params `ContingencyParams`) with
     `solve_game` / `solve_games`, `initial_state` to build its initial state, and
@@ -243,6 +260,7 @@ class ContingencyGame(eqx.Module):
     base: TrajectoryGame
     hypotheses: int = eqx.field(static=True)
     unused_weight: float = 1.0
+    shared_plan: bool = eqx.field(default=False, static=True)
 
     def __check_init__(self):
         if self.hypotheses < 1:
@@ -259,6 +277,7 @@ class ContingencyGame(eqx.Module):
             n_players=self.base.n_players,
             ego_state=self.base.state_dims[0],
             ego_control=self.base.control_dims[0],
+            branched=not self.shared_plan,
         )
 
     @property
@@ -266,6 +285,17 @@ class ContingencyGame(eqx.Module):
         """The assembled game (players as in the module docstring)."""
         base, b, K = self.base, self._branches, self.hypotheses
         ego = base.players[0]
+        if self.shared_plan:
+            first = Player(
+                dynamics=ego.dynamics,
+                cost=_EgoCost(ego.cost, b, self.unused_weight),
+                constraints=None
+                if ego.constraints is None
+                else _EgoRows(ego.constraints, (), (), b),
+                state_bounds=ego.state_bounds,
+                control_bounds=ego.control_bounds,
+            )
+            return self._assemble(first)
         dyn = _BranchedDynamics(
             base=ego.dynamics,
             branches=b,
@@ -276,14 +306,17 @@ class ContingencyGame(eqx.Module):
         lower = tuple((i, v) for i, v in enumerate(lo) if np.isfinite(v))
         upper = tuple((i, v) for i, v in enumerate(hi) if np.isfinite(v))
         has_rows = ego.constraints is not None or lower or upper
-        players = [
-            Player(
-                dynamics=dyn,
-                cost=_EgoCost(ego.cost, b, self.unused_weight),
-                constraints=_EgoRows(ego.constraints, lower, upper, b) if has_rows else None,
-                control_bounds=tuple(np.tile(np.asarray(v), K) for v in ego.control_bounds),
-            )
-        ]
+        first = Player(
+            dynamics=dyn,
+            cost=_EgoCost(ego.cost, b, self.unused_weight),
+            constraints=_EgoRows(ego.constraints, lower, upper, b) if has_rows else None,
+            control_bounds=tuple(np.tile(np.asarray(v), K) for v in ego.control_bounds),
+        )
+        return self._assemble(first)
+
+    def _assemble(self, first: Player) -> TrajectoryGame:
+        base, b, K = self.base, self._branches, self.hypotheses
+        players = [first]
         for k in range(K):
             for j in range(1, base.n_players):
                 p = base.players[j]
@@ -308,16 +341,24 @@ class ContingencyGame(eqx.Module):
         )
 
     def initial_state(
-        self, state: Float[Array, " nx"], branching_time: int | Array
+        self, state: Float[Array, " nx"], branching_time: int | Array | None = None
     ) -> Float[Array, " nx_c"]:
         """The assembled game's initial state from the base game's joint state `(nx,)`:
         the ego's state in every branch, the countdown `t_b` (steps `0..T`; `0` gives
         independent branches, `T` one shared ego plan), every other player's state in
-        every branch. Acts on one state; vmap for batches."""
+        every branch. With `shared_plan`: the ego's state once, no `branching_time`.
+        Acts on one state; vmap for batches."""
         base, K = self.base, self.hypotheses
         parts = base.split_state(jnp.asarray(state))
-        tb = jnp.asarray(branching_time, dtype=parts[0].dtype).reshape(1)
-        out = [jnp.tile(parts[0], K), tb]
+        if self.shared_plan:
+            if branching_time is not None:
+                raise ValueError("ContingencyGame(shared_plan=True) takes no branching time")
+            out = [parts[0]]
+        else:
+            if branching_time is None:
+                raise ValueError("ContingencyGame.initial_state: give the branching time")
+            tb = jnp.asarray(branching_time, dtype=parts[0].dtype).reshape(1)
+            out = [jnp.tile(parts[0], K), tb]
         for _ in range(K):
             out.extend(parts[1:])
         return jnp.concatenate(out)
@@ -328,11 +369,16 @@ class ContingencyGame(eqx.Module):
         drive each branch (branch 0's during the shared steps). Acts on one solution."""
         b, K = self._branches, self.hypotheses
         ego_x = trajectory.states[0]
-        countdown = ego_x[:-1, -1]  # before each step
-        ego_states = ego_x[:, :-1].reshape(-1, K, b.ego_state).transpose(1, 0, 2)
-        ego_u = jax.vmap(b.ego_controls)(trajectory.controls[0], countdown > 0.5)
-        states = [ego_states]
-        controls = [ego_u.transpose(1, 0, 2)]
+        if self.shared_plan:
+            states = [jnp.broadcast_to(ego_x, (K,) + ego_x.shape)]
+            u = trajectory.controls[0]
+            controls = [jnp.broadcast_to(u, (K,) + u.shape)]
+        else:
+            countdown = ego_x[:-1, -1]  # before each step
+            ego_states = ego_x[:, :-1].reshape(-1, K, b.ego_state).transpose(1, 0, 2)
+            ego_u = jax.vmap(b.ego_controls)(trajectory.controls[0], countdown > 0.5)
+            states = [ego_states]
+            controls = [ego_u.transpose(1, 0, 2)]
         for j in range(1, self.base.n_players):
             states.append(jnp.stack([trajectory.states[b.player(k, j)] for k in range(K)]))
             controls.append(jnp.stack([trajectory.controls[b.player(k, j)] for k in range(K)]))

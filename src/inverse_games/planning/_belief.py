@@ -90,11 +90,20 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
     dtype = previous.dtype
     obs, has = _observation(scenario, history, model_dtype(model))
 
-    def one(y, key):
+    def posterior(y, key):
+        return model.sample_posterior(y, settings.samples, key=jax.random.split(key)[0])
+
+    def prior(y, key):
+        del y
+        return model.sample_prior(settings.samples, key=jax.random.split(key)[1])
+
+    # One branch runs (the step is the same for every episode): decoding both the
+    # posterior and the prior samples would double the sampling cost.
+    samples = jax.lax.cond(has, jax.vmap(posterior), jax.vmap(prior), obs, keys)
+
+    def one(points, key):
         k = jax.random.split(key, 3)
-        post = model.sample_posterior(y, settings.samples, key=k[0])
-        prior = model.sample_prior(settings.samples, key=k[1])
-        points = jnp.where(has, post, prior).astype(dtype)
+        points = points.astype(dtype)
         c = kmeans(
             points,
             settings.hypotheses,
@@ -104,7 +113,7 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
         )
         return c.centres, c.weights
 
-    centres, weights = jax.vmap(one)(obs, keys)
+    centres, weights = jax.vmap(one)(samples, keys)
     return _align(centres, weights, previous)
 
 
@@ -187,8 +196,15 @@ class BPinE(AbstractPlanner):
             raise ValueError(f"BPinE: min_weight must be in [0, 1/K), got {self.min_weight}")
 
     @property
+    def shared_plan(self) -> bool:
+        """Branching at the horizon, always: the cheaper single-plan contingency game."""
+        return self.branching_time == "horizon" or self.branching_time == self.scenario.horizon
+
+    @property
     def contingency(self) -> ContingencyGame:
-        return ContingencyGame(self.scenario.game(), self.settings.hypotheses)
+        return ContingencyGame(
+            self.scenario.game(), self.settings.hypotheses, shared_plan=self.shared_plan
+        )
 
     def _tb0(self) -> int:
         return (
@@ -225,7 +241,10 @@ class BPinE(AbstractPlanner):
             self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys
         )
         cgame = self.contingency
-        x = jax.vmap(cgame.initial_state)(history.current, carry.branching)
+        if self.shared_plan:
+            x = jax.vmap(cgame.initial_state)(history.current)
+        else:
+            x = jax.vmap(cgame.initial_state)(history.current, carry.branching)
         sol = solve_games(
             cgame.game,
             x,

@@ -1,0 +1,145 @@
+"""Planning benchmark: real-time planning steps and the paper's 1500-trial study.
+
+Writes bench/results/evaluate.json with
+- bpine_step_ms: one B-PinE planning step for one episode (1000 posterior samples,
+  k-means with k = 2, the warm-started two-hypothesis contingency solve), median over
+  the steps 16..75 of a recorded left-turn episode replayed step by step, after JIT
+  warm-up; also its 90th percentile and the mean Newton iterations. Target <= 20 ms.
+- rmle_step_ms: the same for one R-MLE step (up to 10 projected-gradient steps through
+  the solver, then the plan solve).
+- bmap_step_ms: the same for B-MAP (sampling, clustering, ordinary solve), for scale.
+- study_1500_min: wall minutes of `inverse-games evaluate --trials 1500` (all six
+  planners, `--workers 2`), read from the study folder (`study.json` sums the wall time
+  over resumed sessions); the study is run first if the folder has none.
+- collision_rates: `{group: {planner: {"rate", "ci", "trials"}}}` from its summary, plus
+  the per-planner wall seconds of the chunks and the group sizes.
+
+Usage: python bench/evaluate.py [--study DIR] [--workers 2] [--skip-study]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from inverse_games._io import atomic_path  # noqa: E402
+from inverse_games.evaluation import StudyConfig, make_planners, trial_inputs  # noqa: E402
+from inverse_games.evaluation._groups import turns_left  # noqa: E402
+from inverse_games.inference import pretrained  # noqa: E402
+from inverse_games.simulation import History, simulate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+
+
+def replay_step_ms(scenario, planner, states, params, *, first=16):
+    """Median, p90 wall ms and mean iterations of `planner.plan` for one episode,
+    replayed along recorded `states` (1, S + 1, nx) from step `first` on."""
+    carry = planner.init(scenario, states[:, 0], params, key=jax.random.PRNGKey(0))
+    times, iters = [], []
+    for t in range(states.shape[1] - 1):
+        hist = History(states=states, t=jnp.asarray(t, jnp.int32))
+        tic = time.perf_counter()
+        plan, carry = planner.plan(carry, hist, key=jax.random.PRNGKey(t))
+        jax.block_until_ready(plan.controls)
+        if t >= first:  # steps before include the compilations and the prior-only steps
+            times.append(1e3 * (time.perf_counter() - tic))
+            iters.append(float(np.asarray(plan.iterations).mean()))
+    return float(np.median(times)), float(np.percentile(times, 90)), float(np.mean(iters))
+
+
+def step_timings() -> dict:
+    run = pretrained()
+    scenario = run.scenario
+    planners = make_planners(scenario, run.model, StudyConfig())
+    x0, params = trial_inputs(scenario, 0, 0, 64)
+    left = np.nonzero(np.asarray(turns_left(scenario, params)))[0]
+    i = int(left[0])
+    x0, params = x0[i : i + 1], jax.tree_util.tree_map(lambda a: a[i : i + 1], params)
+    gt = simulate(scenario, x0, params)
+    states = gt.states
+    out = {"episode": i}
+    for name, key in (("B-PinE", "bpine"), ("R-MLE", "rmle"), ("B-MAP", "bmap")):
+        replay_step_ms(scenario, planners[name], states, params)  # compile
+        med, p90, it = replay_step_ms(scenario, planners[name], states, params)
+        out[f"{key}_step_ms"] = med
+        out[f"{key}_step_ms_p90"] = p90
+        out[f"{key}_step_iterations"] = it
+        print(f"{name}: {med:.1f} ms per step (p90 {p90:.1f}), {it:.1f} Newton iterations")
+    return out
+
+
+def study(folder: Path, workers: int, skip: bool) -> dict:
+    info_path = folder / "study.json"
+    if not (folder / "summary.json").is_file():
+        if skip:
+            return {}
+        cmd = [
+            sys.executable,
+            "-m",
+            "inverse_games.cli._main",
+            "evaluate",
+            "--run",
+            "pretrained:intersection",
+            "--trials",
+            "1500",
+            "--workers",
+            str(workers),
+            "--out",
+            str(folder),
+            "--quiet",
+        ]
+        subprocess.run(cmd, check=True)
+    info = json.loads(info_path.read_text())
+    summary = json.loads((folder / "summary.json").read_text())
+    rates = {
+        group: {
+            p: {"rate": s["rate"], "ci": s["ci"], "trials": s["trials"]} for p, s in per.items()
+        }
+        for group, per in summary.items()
+    }
+    seconds = {}
+    for entry in info["chunks"].values():
+        for p, s in entry["seconds"].items():
+            seconds[p] = seconds.get(p, 0.0) + s
+    return {
+        "study_1500_min": info["wall_s"] / 60,
+        "study_workers": info.get("workers"),
+        "study_planner_cpu_min": {p: s / 60 for p, s in seconds.items()},
+        "collision_threshold": next(iter(next(iter(summary.values())).values()))["threshold"],
+        "collision_rates": rates,
+        "summary": summary,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--study", type=Path, default=HERE / "data" / "study1500")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--skip-study", action="store_true")
+    args = parser.parse_args()
+    sys.path.insert(0, str(HERE))
+    from solver import machine
+
+    results = {
+        "machine": machine(),
+        **step_timings(),
+        **study(args.study, args.workers, args.skip_study),
+    }
+    out = HERE / "results" / "evaluate.json"
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

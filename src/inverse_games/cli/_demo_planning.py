@@ -1,0 +1,72 @@
+"""The demo's planning part: a short study of the six planners and B-PinE's branches."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+DEMO_STEPS = 60  # enough for the cars to meet and part (they cross around step 35-45)
+SNAPSHOT_STEPS = (16, 26, 36, 46)
+
+
+def planning_part(out: Path, trials: int) -> None:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from ..evaluation import StudyConfig, make_planners, run_study, trial_inputs
+    from ..evaluation._groups import turns_left
+    from ..games import solve_games
+    from ..inference import pretrained
+    from ..planning import flat_params
+    from ..simulation import simulate
+    from ..viz._planning import plot_contingency_snapshots
+
+    run = pretrained("intersection")
+    scenario = run.scenario
+    config = StudyConfig(trials=trials, chunk=trials, steps=DEMO_STEPS)
+    folder = out / "study"
+    print(
+        f"  planning study: {trials} trials x 6 planners ({DEMO_STEPS} steps each) with the "
+        f"pretrained VAE into {folder}"
+    )
+    t0 = time.perf_counter()
+    run_study(run, folder, config, progress=False)
+    print((folder / "table.md").read_text().split("\n\n")[1])
+    print(f"  study done in {time.perf_counter() - t0:.0f} s; wrote {folder}/table.md, figures/")
+
+    # B-PinE along a left-turn trial, and its branches at a few steps.
+    x0, params = trial_inputs(scenario, config.seed, 0, trials)
+    left = np.nonzero(np.asarray(turns_left(scenario, params)))[0]
+    e = int(left[0]) if left.size else 0
+    planner = make_planners(scenario, run.model, config)["B-PinE"]
+    keys = jax.random.split(jax.random.PRNGKey(config.seed + 1), 1)
+    batch = simulate(scenario, x0, params, steps=DEMO_STEPS, planner=planner, key=keys[0])
+    steps = [t for t in SNAPSHOT_STEPS if t < DEMO_STEPS]
+    hyps = jnp.asarray(batch.beliefs.hypotheses[e, jnp.asarray(steps)])
+    weights = jnp.asarray(batch.beliefs.weights[e, jnp.asarray(steps)])
+    known = jnp.repeat(flat_params(params)[e : e + 1], len(steps), axis=0)
+    cparams = planner._params(known, hyps, weights)
+    cgame = planner.contingency
+    x = jax.vmap(cgame.initial_state)(batch.states[e, jnp.asarray(steps)])
+    sol = solve_games(cgame.game, x, cparams, accept=cgame.accept(scenario.admissible))
+    branches = jax.vmap(cgame.branches)(sol.trajectory)
+    snapshots = [
+        dict(
+            t=t,
+            hypotheses=np.asarray(hyps[i]),
+            weights=np.asarray(cparams.weights[i]),
+            ego=np.asarray(branches.states[0][i]),
+            opponent=np.asarray(branches.states[1][i]),
+        )
+        for i, t in enumerate(steps)
+    ]
+    png = plot_contingency_snapshots(
+        scenario,
+        np.asarray(batch.states[e]),
+        snapshots,
+        out / "bpine_episode.png",
+        truth=np.asarray(scenario.truth(jax.tree_util.tree_map(lambda a: a[e], params))),
+        title=f"B-PinE, trial {e} (left turn): two hypotheses, one shared ego plan",
+    )
+    print(f"  wrote {png}")

@@ -1,0 +1,100 @@
+"""`inverse-games evaluate`: the Monte Carlo planning study of a trained belief run."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+PRETRAINED_PREFIX = "pretrained:"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--run",
+        dest="run_dir",
+        required=True,
+        help="trained run folder (`inverse-games train`), or pretrained:intersection for the "
+        "model shipped with the package",
+    )
+    parser.add_argument(
+        "--out", default="study", help="study folder (created; resumed if it holds a study)"
+    )
+    parser.add_argument("--trials", type=int, default=None, help="Monte Carlo trials (1500)")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the trials (0)")
+    parser.add_argument(
+        "--chunk", type=int, default=None, help="trials simulated together in lockstep (50)"
+    )
+    parser.add_argument(
+        "--steps", type=int, default=None, help="simulation steps per trial (the scenario's)"
+    )
+    parser.add_argument(
+        "--planners",
+        default=None,
+        help="comma-separated subset of GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP (GT always runs)",
+    )
+    parser.add_argument(
+        "--config", default=None, help="TOML or JSON file with a [study] table (StudyConfig)"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="chunks run at once in worker processes (default: one per CPU), or Ray CPUs",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        help="run the chunks as Ray tasks: 'local' (a local Ray with --workers CPUs), 'auto', "
+        "or a cluster address (needs pip install 'inverse-games[ray]')",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def load_belief_run(spec: str):
+    """A run folder, or `pretrained:<name>`."""
+    from ..inference import load_run, pretrained
+
+    if spec.startswith(PRETRAINED_PREFIX):
+        return pretrained(spec[len(PRETRAINED_PREFIX) :])
+    return load_run(spec)
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from ..evaluation import load_study_config, run_study
+
+    planners = None
+    if args.planners is not None:
+        planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
+    config = load_study_config(
+        args.config,
+        trials=args.trials,
+        seed=args.seed,
+        chunk=args.chunk,
+        steps=args.steps,
+        planners=planners,
+    )
+    belief = load_belief_run(args.run_dir)
+    if (out / "study.json").is_file():
+        print(f"resuming the study in {out}")
+    summary = run_study(
+        belief,
+        out,
+        config,
+        workers=workers,
+        ray_address=args.ray_address,
+        progress=not args.quiet,
+    )
+    print((out / "table.md").read_text())
+    n = sum(v["trials"] for v in next(iter(summary.values())).values()) if summary else 0
+    print(f"{out}: trials.csv, summary.json, table.md, figures/ ({n} trial rows of GT's groups)")
+    return 0
