@@ -4,40 +4,76 @@
 result to `on_result(task, result)` *in this process*, as the results arrive, so the
 caller alone writes files (results are recorded as soon as they exist: an interruption
 loses only the tasks in flight). The backends give the same results for the same tasks,
-because each task's arithmetic does not depend on where it runs:
+because each task's arithmetic does not depend on where it runs (on the same kind of
+device: Ray gives its tasks no GPU, so compare with a CPU run):
 
 - `workers=1`, no `ray_address`: in this process.
 - `workers > 1`: that many spawned processes on this machine (fork is unsafe once JAX
   has started its threads). One XLA:CPU process keeps only about 1.4 of 2 cores busy,
   so two workers on 2 cores pay.
 - `ray_address`: Ray tasks (the `ray` optional extra, `pip install inverse-games[ray]`),
-  one CPU each; `"local"` starts a local Ray with `workers` CPUs, anything else is passed
-  to `ray.init(address=...)` (for example `"auto"` or `"ray://head:10001"`). The function
-  and its arguments travel to the cluster by Ray's serialisation; the workers need this
-  package installed.
+  one CPU each. A Ray already initialised in this process (`ray.init(...)` by the caller)
+  is used as it is; otherwise `"local"` starts a Ray on this machine with `workers` CPUs
+  for this call, and anything else is passed to `ray.init(address=...)` (for example
+  `"auto"` or `"ray://head:10001"`). `fn` and the tasks' arguments travel by Ray's
+  serialisation, each distinct argument object once (a model shared by every task is
+  stored once); the workers need this package installed. Numpy arrays among the
+  arguments arrive read-only (views of Ray's object store).
 
-JAX's precision (`jax_enable_x64`) is the caller's in every backend.
+JAX's precision (`jax_enable_x64`) is the caller's in every backend: the workers set it
+before they unpickle a task (JAX arrays unpickled under the default precision would be
+silently cast to float32).
+
+An exception raised by a task surfaces as a `TaskError` naming the task, with the
+task's own exception (and the worker's traceback) as its cause; an exception raised by
+`on_result`, and Ctrl-C, propagate as they are. In every case the tasks still queued are
+dropped and the running ones stopped at once (worker processes terminated, Ray tasks
+force-cancelled) before the exception leaves `run_tasks`.
 """
 
 from __future__ import annotations
 
-import os
+import contextlib
+import logging
+import reprlib
 import signal
-from collections.abc import Callable, Sequence
+import threading
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from types import ModuleType
 from typing import Any
 
 import jax
 
-
-def _init_worker(x64: bool) -> None:
-    # Ctrl-C is the parent's to handle: it cancels the pool.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    jax.config.update("jax_enable_x64", x64)
+_RAY_MISSING = "Ray is not installed here: pip install 'inverse-games[ray]'"
+# How long the Ray backend blocks in one `ray.wait`: Python handles Ctrl-C between calls.
+_RAY_POLL_S = 0.5
 
 
-def _call(fn: Callable, task: tuple, x64: bool) -> Any:
-    jax.config.update("jax_enable_x64", x64)
-    return fn(*task)
+class TaskError(RuntimeError):
+    """A task raised an exception (its `__cause__`); `task` is the task's arguments."""
+
+    def __init__(self, message: str, task: tuple):
+        super().__init__(message)
+        self.task = task
+
+
+def ray_available() -> bool:
+    """Whether Ray can be imported here."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def require_ray() -> ModuleType:
+    """The `ray` module, or a `RuntimeError` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError(_RAY_MISSING) from None
+    return ray
 
 
 def run_tasks(
@@ -47,22 +83,78 @@ def run_tasks(
     on_result: Callable[[tuple, Any], None],
     workers: int = 1,
     ray_address: str | None = None,
+    describe: Callable[[tuple], str] | None = None,
 ) -> None:
-    """Run `fn(*task)` for every task (see the module docstring); `fn` must be a
-    module-level function (it is pickled for the other backends)."""
+    """Run `fn(*task)` for every task (see the module docstring).
+
+    Args:
+        fn: a module-level function (it travels to the workers by reference).
+        tasks: the argument tuples.
+        on_result: called here with `(task, result)` for every task, in the order the
+            results arrive.
+        workers: worker processes (1: run here), or the CPUs of the Ray started for
+            this call with `ray_address="local"`; unused on any other Ray (its CPUs
+            decide).
+        ray_address: run the tasks on Ray (see the module docstring).
+        describe: how an error names a task (default: its position and a short repr of
+            its arguments).
+    """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    tasks = list(tasks)
+    if not tasks:
+        return  # nothing to start a pool or a Ray for
     x64 = bool(jax.config.jax_enable_x64)
+
+    def fail(i: int, err: BaseException) -> TaskError:
+        task = tasks[i]
+        name = describe(task) if describe else f"task {i + 1} of {len(tasks)} {_short(task)}"
+        cause = getattr(err, "cause", None)  # Ray's RayTaskError wraps the task's exception
+        cause = cause if isinstance(cause, BaseException) else err
+        return TaskError(f"{name} failed: {type(cause).__name__}: {cause}", task)
+
     if ray_address is not None:
-        _run_ray(fn, tasks, on_result, workers, ray_address, x64)
+        _run_ray(fn, tasks, on_result, workers, ray_address, x64, fail)
     elif workers == 1 or len(tasks) <= 1:
-        for task in tasks:
-            on_result(task, fn(*task))
+        for i, task in enumerate(tasks):
+            try:
+                result = fn(*task)
+            except Exception as err:
+                raise fail(i, err) from err
+            on_result(task, result)
     else:
-        _run_processes(fn, tasks, on_result, min(workers, len(tasks)), x64)
+        _run_processes(fn, tasks, on_result, min(workers, len(tasks)), x64, fail)
 
 
-def _run_processes(fn, tasks, on_result, workers, x64) -> None:
+def _short(task: tuple) -> str:
+    short = reprlib.Repr()
+    short.maxother = short.maxstring = 40
+    return short.repr(task)
+
+
+@contextlib.contextmanager
+def sigint_ignored() -> Iterator[None]:
+    """Ignore Ctrl-C while starting worker processes: they inherit the ignored SIGINT
+    (it is kept across exec, and Python then installs no handler of its own), so a
+    Ctrl-C in the terminal, which reaches every process of the group, is acted on by
+    this process only. A no-op off the main thread (signals are the main thread's)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _init_worker(x64: bool) -> None:
+    # Runs before the worker unpickles any task: the tasks' JAX arrays keep their dtype.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    jax.config.update("jax_enable_x64", x64)
+
+
+def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -72,58 +164,101 @@ def _run_processes(fn, tasks, on_result, workers, x64) -> None:
         initializer=_init_worker,
         initargs=(x64,),
     )
+    pending = {}
+    finished = False
     try:
-        pending = {pool.submit(fn, *task): task for task in tasks}
+        # The pool starts its processes as tasks are submitted (one per task until
+        # `workers` run).
+        with sigint_ignored():
+            for i, task in enumerate(tasks):
+                pending[pool.submit(fn, *task)] = i
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                task = pending.pop(future)
-                on_result(task, future.result())
+            for future in sorted(done, key=pending.get):
+                i = pending.pop(future)
+                try:
+                    result = future.result()
+                except Exception as err:  # the task's, or BrokenProcessPool
+                    raise fail(i, err) from err
+                on_result(tasks[i], result)
+        finished = True
     finally:
-        # On an error or Ctrl-C: drop the queued tasks and stop the running ones now
-        # (their partial work is never recorded).
-        processes = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in processes:
-            if p.is_alive():
-                p.terminate()
-        for p in processes:
-            p.join(timeout=2.0)
-            if p.is_alive():
-                p.kill()
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool)
 
 
-def ray_available() -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
+def _stop_pool(pool) -> None:
+    """Drop the queued tasks and stop the running ones now (their partial work is never
+    recorded): terminate the workers, kill those still alive after 2 s."""
+    # The pool has no public way to stop running tasks; its processes are in `_processes`.
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        if p.is_alive():
+            p.terminate()
+    for p in processes:
+        p.join(timeout=2.0)
+        if p.is_alive():
+            p.kill()
+            p.join()
 
 
-def _run_ray(fn, tasks, on_result, workers, address, x64) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError("--ray-address needs Ray: pip install 'inverse-games[ray]'") from None
+def _ray_call(x64: bool, refs: list) -> Any:
+    """A Ray task: the function and its arguments come as object references (inside a
+    list, so that Ray does not resolve them before this runs: JAX's precision first)."""
+    import ray
+
+    jax.config.update("jax_enable_x64", x64)
+    fn, *args = ray.get(refs)
+    return fn(*args)
+
+
+def _run_ray(fn, tasks, on_result, workers, address, x64, fail) -> None:
+    ray = require_ray()
     started_here = not ray.is_initialized()
     if started_here:
-        if address == "local":
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
-    remote = ray.remote(num_cpus=1, max_retries=1)(_call)
+        # No dashboard (slow to start, and a port to open); Ray's own messages only when
+        # something is wrong: the caller's progress bar is the report.
+        kwargs = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+        with warnings.catch_warnings():
+            # JAX warns at every fork; Ray's services start by fork-and-exec (subprocess),
+            # where the child runs no Python and so cannot deadlock.
+            warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+            if address == "local":
+                # Ray's own "local": always a new Ray on this machine, never a running one.
+                ray.init(address="local", num_cpus=workers, **kwargs)
+            else:
+                ray.init(address=address, **kwargs)
+    remote = ray.remote(num_cpus=1, max_retries=1)(_ray_call)
+    stored: dict[int, tuple[Any, Any]] = {}  # id(obj) -> (obj, its ObjectRef)
+
+    def put(obj):
+        # Each distinct object is stored once; keeping `obj` keeps its id unique.
+        if id(obj) not in stored:
+            stored[id(obj)] = (obj, ray.put(obj))
+        return stored[id(obj)][1]
+
+    pending = {}
     try:
-        pending = {remote.remote(fn, task, x64): task for task in tasks}
+        for i, task in enumerate(tasks):
+            pending[remote.remote(x64, [put(fn), *map(put, task)])] = i
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=_RAY_POLL_S)
             for ref in done:
-                task = pending.pop(ref)
-                on_result(task, ray.get(ref))
+                i = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as err:  # RayTaskError (the task's), a lost worker, ...
+                    raise fail(i, err) from err
+                on_result(tasks[i], result)
     except BaseException:
         for ref in pending:
-            ray.cancel(ref, force=True)
+            with contextlib.suppress(Exception):  # a task may have finished meanwhile
+                ray.cancel(ref, force=True)
         raise
     finally:
-        if started_here and os.environ.get("INVERSE_GAMES_KEEP_RAY") != "1":
+        stored.clear()  # frees the arguments' object-store copies
+        if started_here:
             ray.shutdown()

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import queue
 import signal
-import threading
 import time
 import traceback
 from pathlib import Path
@@ -17,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import __version__
+from .._parallel import require_ray, run_tasks, sigint_ignored
 from ..scenarios import SCENARIOS, AbstractScenario
 from ..simulation import simulate
 from ._format import (
@@ -173,6 +172,7 @@ def generate_dataset(
     steps: int | None = None,
     progress: bool = True,
     workers: int = 1,
+    ray_address: str | None = None,
 ) -> Path:
     """Simulate `episodes` ground-truth episodes and write a dataset folder.
 
@@ -213,6 +213,14 @@ def generate_dataset(
             and every shard already written stays recorded. A script that calls this with
             `workers > 1` needs the usual `if __name__ == "__main__":` guard (spawned
             processes import it again).
+        ray_address: simulate the chunks as Ray tasks instead (the `ray` extra; see
+            `inverse_games._parallel`): `"local"` starts a Ray on this machine with
+            `workers` CPUs, `"auto"` or `"ray://host:port"` join a cluster, and a Ray
+            this process initialised already is used as it is. The tasks return the
+            chunks' arrays and this process writes every shard, so the workers need not
+            see `out`; the files are the same bit for bit (on CPU workers, as Ray's are).
+            On Ctrl-C the running tasks are cancelled and every shard already written
+            stays recorded.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -220,6 +228,8 @@ def generate_dataset(
         raise ValueError(f"chunk must be >= 1, got {chunk}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if ray_address is not None:
+        require_ray()  # before anything is written
     if not 0 <= val_fraction < 1:
         raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction}")
     if not observation_noise >= 0:
@@ -291,7 +301,9 @@ def generate_dataset(
         write_manifest(out, manifest)
 
     try:
-        if workers > 1 and len(todo) > 1:
+        if ray_address is not None:
+            _generate_ray(scenario, settings, out, todo, workers, ray_address, bar, record)
+        elif workers > 1 and len(todo) > 1:
             _generate_parallel(scenario, settings, out, todo, min(workers, len(todo)), bar, record)
         else:
             for index, start, stop in todo:
@@ -310,6 +322,11 @@ def generate_dataset(
 def _simulate_shard(scenario, settings, out: Path, index, start, stop, progress) -> dict:
     """Simulate one chunk, write its shard atomically, return its manifest entry."""
     arrays = simulate_chunk(scenario, settings, start, stop, progress=progress)
+    return _write_chunk(out, index, start, stop, arrays)
+
+
+def _write_chunk(out: Path, index, start, stop, arrays: dict[str, np.ndarray]) -> dict:
+    """Write a simulated chunk as shard `index` atomically, return its manifest entry."""
     digest = write_shard(out / shard_name(index), arrays)
     return {
         "file": shard_name(index),
@@ -318,6 +335,27 @@ def _simulate_shard(scenario, settings, out: Path, index, start, stop, progress)
         "sha256": digest,
         "solve_failures": int(arrays["failures"].sum()),
     }
+
+
+def _generate_ray(scenario, settings, out, todo, workers, address, bar, record) -> None:
+    """Chunks as Ray tasks (`run_tasks`): each returns its chunk's arrays, and this
+    process writes the shard and records it in the manifest as it arrives."""
+    indices = {start: index for index, start, _ in todo}
+
+    def write(task, arrays) -> None:
+        _, _, start, stop = task
+        record(_write_chunk(out, indices[start], start, stop, arrays))
+        if bar:
+            bar.update(settings["steps"])
+
+    run_tasks(
+        simulate_chunk,
+        [(scenario, settings, start, stop) for _, start, stop in todo],
+        on_result=write,
+        workers=workers,
+        ray_address=address,
+        describe=lambda task: f"simulating episodes [{task[2]}, {task[3]})",
+    )
 
 
 def _terminated(*_):
@@ -389,7 +427,7 @@ def _generate_parallel(scenario, settings, out, todo, workers, bar, record) -> N
     try:
         # Workers inherit an ignored SIGINT (kept across exec): a Ctrl-C in the terminal
         # reaches every process of the group, and only this one should act on it.
-        with _sigint_ignored():
+        with sigint_ignored():
             for p in procs:
                 p.start()
         while finished < len(todo):
@@ -436,18 +474,6 @@ def _generate_parallel(scenario, settings, out, todo, workers, bar, record) -> N
         for q in (tasks, results):
             q.cancel_join_thread()
             q.close()
-
-
-@contextlib.contextmanager
-def _sigint_ignored():
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def _progress_bar(total: int, enabled: bool, desc: str):
