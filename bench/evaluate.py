@@ -44,7 +44,8 @@ HERE = Path(__file__).resolve().parent
 def replay_step_ms(scenario, planner, states, params, *, first=16):
     """Median, p90 wall ms and mean iterations of `planner.plan` for one episode,
     replayed along recorded `states` (1, S + 1, nx) from step `first` on."""
-    carry = planner.init(scenario, states[:, 0], params, key=jax.random.PRNGKey(0))
+    keys = jax.random.split(jax.random.PRNGKey(0), states.shape[0])
+    carry = planner.init(scenario, states[:, 0], params, key=keys)
     times, iters = [], []
     for t in range(states.shape[1] - 1):
         hist = History(states=states, t=jnp.asarray(t, jnp.int32))

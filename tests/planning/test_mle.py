@@ -162,7 +162,7 @@ def toy_model():
 def test_first_estimates_are_uniform_or_a_prior_sample(toy_model):
     x0 = jnp.zeros((400, 4))
     params = jnp.ones((400, 2))
-    key = jax.random.PRNGKey(5)
+    key = jax.random.split(jax.random.PRNGKey(5), 400)  # one key per episode
     uniform = MaximumLikelihood.uniform(TOY).init(TOY, x0, params, key=key).estimate
     assert uniform.shape == (400, 1)
     # Uniform on [-1, 1]: mean 0 and variance 1/3 (5 standard errors).
@@ -170,7 +170,8 @@ def test_first_estimates_are_uniform_or_a_prior_sample(toy_model):
     assert abs(float(uniform.var()) - 1 / 3) < 5 * np.sqrt(4 / 45 / 400)
     model = toy_model
     prior = MaximumLikelihood.from_prior(TOY, model).init(TOY, x0, params, key=key).estimate
-    np.testing.assert_array_equal(np.asarray(prior), np.asarray(model.sample_prior(400, key=key)))
+    draws = jax.vmap(lambda k: model.sample_prior(1, key=k)[0])(key)
+    np.testing.assert_array_equal(np.asarray(prior), np.asarray(draws))
 
 
 @pytest.mark.parametrize("variant", ["R-MLE", "BP-MLE"])

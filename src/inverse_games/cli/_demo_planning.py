@@ -14,6 +14,7 @@ def planning_part(out: Path, trials: int) -> None:
     import jax.numpy as jnp
     import numpy as np
 
+    from ..data import episode_keys
     from ..evaluation import StudyConfig, make_planners, run_study, trial_inputs
     from ..evaluation._groups import turns_left
     from ..games import solve_games
@@ -40,8 +41,10 @@ def planning_part(out: Path, trials: int) -> None:
     left = np.nonzero(np.asarray(turns_left(scenario, params)))[0]
     e = int(left[0]) if left.size else 0
     planner = make_planners(scenario, run.model, config)["B-PinE"]
-    keys = jax.random.split(jax.random.PRNGKey(config.seed + 1), 1)
-    batch = simulate(scenario, x0, params, steps=DEMO_STEPS, planner=planner, key=keys[0])
+    keys = episode_keys(config.seed + 1, 0, trials)  # the study's own draws
+    batch = simulate(
+        scenario, x0, params, steps=DEMO_STEPS, planner=planner, key=keys[0], planner_keys=keys
+    )
     steps = [t for t in SNAPSHOT_STEPS if t < DEMO_STEPS]
     hyps = jnp.asarray(batch.beliefs.hypotheses[e, jnp.asarray(steps)])
     weights = jnp.asarray(batch.beliefs.weights[e, jnp.asarray(steps)])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .._parallel import TaskError
 from . import _demo, _evaluate, _generate, _posterior, _show, _train
 
 
@@ -74,6 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError) as err:
         print(f"inverse-games {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except TaskError as err:  # a work unit failed in a worker (its traceback is the cause)
+        print(f"inverse-games {args.command}: error: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -69,8 +69,13 @@ class StudyConfig(eqx.Module):
             )
         if len(set(self.planners)) != len(self.planners):
             raise ConfigError(f"[study] planners: repeated names in {list(self.planners)}")
+        if self.samples < self.hypotheses:
+            raise ConfigError(
+                f"[study] samples: must be >= hypotheses ({self.hypotheses}), got {self.samples}"
+            )
         tb = self.branching_time
-        if tb not in ("horizon", "divergence") and not (isinstance(tb, str) and tb.isdigit()):
+        decimal = isinstance(tb, str) and tb.isascii() and tb.isdecimal()
+        if tb not in ("horizon", "divergence") and not decimal:
             raise ConfigError(
                 f"[study] branching_time: 'horizon', 'divergence' or a step number, got {tb!r}"
             )
@@ -83,7 +88,7 @@ class StudyConfig(eqx.Module):
     @property
     def branching(self) -> int | str:
         tb = self.branching_time
-        return int(tb) if tb.isdigit() else tb
+        return int(tb) if tb.isdecimal() else tb
 
     def to_dict(self) -> dict:
         out = {}
@@ -101,6 +106,8 @@ def study_config_from_dict(data: dict, *, source: str = "config", **overrides) -
     table = data.get("study", data) if set(data) <= {"study"} else data
     if set(data) - {"study"} and "study" in data:
         raise ConfigError(f"{source}: unknown table(s) {sorted(set(data) - {'study'})}")
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [study] must be a table, got {table!r}")
     fields = {f.name: f for f in dataclasses.fields(StudyConfig)}
     kwargs = {}
     for key, value in {**table, **{k: v for k, v in overrides.items() if v is not None}}.items():

@@ -93,7 +93,9 @@ def run_chunk(
     metrics, seconds, groups = {}, {}, None
     for name, planner in make_planners(scenario, model, config).items():
         tic = time.perf_counter()
-        batch = simulate(scenario, x0, params, steps=steps, planner=planner, key=keys[0])
+        batch = simulate(
+            scenario, x0, params, steps=steps, planner=planner, key=keys[0], planner_keys=keys
+        )
         batch = jax.tree_util.tree_map(lambda a, n=stop - start: a[:n], batch)
         metrics[name] = trial_metrics(scenario, batch, groups=groups)
         if name == "GT":
@@ -134,9 +136,13 @@ def _read_study(out: Path) -> dict | None:
         return None
     try:
         info = json.loads(path.read_text())
-        info["settings"], info["chunks"]  # noqa: B018 - the keys must exist
-    except (json.JSONDecodeError, KeyError, TypeError):
-        raise StudyError(f"{path}: not a study file (corrupt or foreign)") from None
+        ok = isinstance(info["settings"], dict) and isinstance(info["chunks"], dict)
+        for entry in info["chunks"].values():
+            ok = ok and isinstance(entry, dict) and {"file", "sha256"} <= set(entry)
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
+        ok = False
+    if not ok:
+        raise StudyError(f"{path}: not a study file (corrupt or foreign)")
     return info
 
 
@@ -149,7 +155,10 @@ def _check_same(path: Path, old: dict, new: dict) -> None:
     if old.get("run", {}).get("model_sha256") != new["run"]["model_sha256"]:
         before = old.get("run", {}).get("folder")
         diffs.append(f"belief model: run {before} -> {new['run']['folder']}")
-    oc, nc = old.get("config", {}), new["config"]
+    oc, nc = dict(old.get("config", {})), dict(new["config"])
+    for c in (oc, nc):  # the same planners in another order are the same study
+        if isinstance(c.get("planners"), list):
+            c["planners"] = sorted(c["planners"])
     for key in sorted(set(oc) | set(nc)):
         if oc.get(key) != nc.get(key):
             diffs.append(f"{key}: {oc.get(key)!r} -> {nc.get(key)!r}")
@@ -194,6 +203,7 @@ def run_study(
             f"run {run.folder} is a {scenario.name!r} run; the study groups and measures "
             f"intersection trials only ({err})"
         ) from None
+    make_planners(scenario, run.model, config)  # settings the planners refuse: before any file
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     settings = _settings(run, config)
@@ -254,7 +264,11 @@ def finish_study(out: str | Path) -> dict:
         raise StudyError(f"{out}: chunks {missing} are not done yet; run the study to finish")
     rows = []
     for i in range(n_chunks):
-        rows.extend(read_trials_csv(out / info["chunks"][str(i)]["file"]))
+        entry = info["chunks"][str(i)]
+        path = out / entry["file"]
+        if not path.is_file() or _sha256(path) != entry["sha256"]:
+            raise StudyError(f"{path}: missing or changed since it was written; run the study")
+        rows.extend(read_trials_csv(path))
     threshold = collision_threshold(rows)
     for row in rows:
         row["collision"] = bool(row["min_distance"] < threshold)

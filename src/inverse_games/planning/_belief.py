@@ -30,6 +30,7 @@ from typing import Literal, Protocol
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int, PRNGKeyArray, PyTree
 
 from ..games import ContingencyGame, ContingencyParams, solve_games
@@ -169,6 +170,12 @@ class BPinE(AbstractPlanner):
             contingency-games paper's idea of branching when the belief resolves), at
             least 1.
         divergence_distance: the distance of `"divergence"` (scenario length units).
+        prune_weight: a cluster lighter than this is merged into the heaviest one (its
+            hypothesis replaced by the heaviest's, its weight added to it). Why: a few
+            outlying samples make a far, tiny cluster late in an episode (a left-turn goal
+            for an opponent that has gone straight), whose branch is a hard game that
+            barely moves the ego's plan; such solves failed and held up the whole batch.
+            0 keeps every cluster (the paper's setting).
         min_weight: hypothesis weights are floored at this and renormalised: a branch
             of nearly zero weight has a nearly zero cost Hessian after branching.
     """
@@ -180,6 +187,7 @@ class BPinE(AbstractPlanner):
         default="horizon", static=True
     )
     divergence_distance: float = 0.05
+    prune_weight: float = 0.02
     min_weight: float = 0.01
 
     def __check_init__(self):
@@ -190,10 +198,16 @@ class BPinE(AbstractPlanner):
                     "BPinE: branching_time must be 'horizon', 'divergence' or an int in "
                     f"0..{T}, got {self.branching_time!r}"
                 )
-        elif not 0 <= int(self.branching_time) <= T:
+        elif (
+            not isinstance(self.branching_time, int | np.integer)
+            or isinstance(self.branching_time, bool)
+            or not 0 <= int(self.branching_time) <= T
+        ):
             raise ValueError(f"BPinE: branching_time must be in 0..{T}, got {self.branching_time}")
         if not 0 <= self.min_weight < 1 / self.settings.hypotheses:
             raise ValueError(f"BPinE: min_weight must be in [0, 1/K), got {self.min_weight}")
+        if not 0 <= self.prune_weight < 1 / self.settings.hypotheses:
+            raise ValueError(f"BPinE: prune_weight must be in [0, 1/K), got {self.prune_weight}")
 
     @property
     def shared_plan(self) -> bool:
@@ -226,8 +240,20 @@ class BPinE(AbstractPlanner):
             warm=jnp.zeros((n_ep, n_z), dtype),
             hypotheses=hyps,
             branching=jnp.full((n_ep,), self._tb0(), jnp.int32),
-            keys=jax.random.split(key, n_ep),
+            keys=key,  # one key per episode (the simulator's `planner_keys`)
         )
+
+    def pruned(self, hypotheses, weights):
+        """`(E, K, d)` hypotheses and `(E, K)` weights with the clusters lighter than
+        `prune_weight` merged into the heaviest."""
+        heavy = jnp.argmax(weights, axis=-1)
+        best = jnp.take_along_axis(hypotheses, heavy[:, None, None], axis=1)
+        small = weights < self.prune_weight
+        hyps = jnp.where(small[..., None], best, hypotheses)
+        moved = jnp.sum(jnp.where(small, weights, 0.0), axis=-1)
+        w = jnp.where(small, 0.0, weights)
+        w = w + jax.nn.one_hot(heavy, weights.shape[-1], dtype=w.dtype) * moved[:, None]
+        return hyps, w
 
     def _params(self, known, hypotheses, weights) -> ContingencyParams:
         w = jnp.maximum(weights, self.min_weight)
@@ -240,6 +266,7 @@ class BPinE(AbstractPlanner):
         hyps, weights = _cluster(
             self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys
         )
+        hyps, weights = _prune(self, hyps, weights)
         cgame = self.contingency
         if self.shared_plan:
             x = jax.vmap(cgame.initial_state)(history.current)
@@ -254,6 +281,11 @@ class BPinE(AbstractPlanner):
             accept=cgame.accept(self.scenario.admissible),
         )
         return _bpine_outputs(self, sol, carry, hyps, weights)
+
+
+@eqx.filter_jit
+def _prune(planner, hyps, weights):
+    return planner.pruned(hyps, weights)
 
 
 @eqx.filter_jit
@@ -302,7 +334,7 @@ class BMAP(AbstractPlanner):
             GameCarry(params=true_params, warm=jnp.zeros((n_ep, n_z), dtype)),
             flat_params(true_params),
             _initial_hypotheses(self.scenario, n_ep, self.settings.hypotheses, dtype),
-            jax.random.split(key, n_ep),
+            key,
         )
 
     def plan(self, carry, history, *, key):
@@ -339,7 +371,7 @@ class StaticPrior(AbstractPlanner):
     def init(self, scenario, initial_states, true_params, *, key):
         del scenario
         n_ep, dtype = initial_states.shape[0], initial_states.dtype
-        goals = _prior_draws(self.model, n_ep, key).astype(dtype)
+        goals = _prior_draws(self.model, key).astype(dtype)
         params = jax.vmap(self.scenario.with_hidden)(flat_params(true_params), goals)
         one = jax.tree_util.tree_map(lambda a: a[0], params)
         n_z = self.scenario.game().mcp_size(dtype, one)
@@ -358,6 +390,5 @@ class StaticPrior(AbstractPlanner):
 
 
 @eqx.filter_jit
-def _prior_draws(model, n_ep, key):
-    keys = jax.random.split(key, n_ep)
+def _prior_draws(model, keys):
     return jax.vmap(lambda k: model.sample_prior(1, key=k)[0])(keys)

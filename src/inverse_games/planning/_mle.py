@@ -273,12 +273,12 @@ class MaximumLikelihood(AbstractPlanner):
         never uses the truth."""
         del scenario  # the planner's own scenario is used (as GroundTruth)
         x = jnp.asarray(initial_states)
-        n_ep = x.shape[0]
         lo, hi = (jnp.asarray(b, x.dtype) for b in self.scenario.hidden_box)
         if self.config.init == "uniform":
-            estimate = jax.random.uniform(key, (n_ep, lo.shape[0]), x.dtype, lo, hi)
+            estimate = jax.vmap(lambda k: jax.random.uniform(k, lo.shape, x.dtype, lo, hi))(key)
         else:
-            estimate = jnp.clip(self.prior.sample_prior(n_ep, key=key).astype(x.dtype), lo, hi)
+            draws = jax.vmap(lambda k: self.prior.sample_prior(1, key=k)[0])(key)
+            estimate = jnp.clip(draws.astype(x.dtype), lo, hi)
         return self.init_from(x, true_params, estimate)
 
     def init_from(

@@ -92,10 +92,12 @@ class AbstractPlanner(eqx.Module):
     state (warm starts, estimates).
 
     - `init(scenario, initial_states, true_params, *, key) -> carry`: `initial_states`
-      `(E, nx)`, `true_params` the episodes' true game parameters (leaves `(E, ...)`).
+      `(E, nx)`, `true_params` the episodes' true game parameters (leaves `(E, ...)`),
+      `key` one PRNG key per episode `(E, 2)` (so that an episode's random numbers do not
+      depend on which batch it is simulated in).
       Only oracle planners (`GroundTruth`) may read their hidden part; planners that
       infer use the known part (e.g. the ego's own goal, via `scenario.with_hidden`).
-    - `plan(carry, history, *, key) -> (Plan, carry)`.
+    - `plan(carry, history, *, key) -> (Plan, carry)`: `key` is one key for the step.
     """
 
     @abc.abstractmethod

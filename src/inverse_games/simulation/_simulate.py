@@ -124,6 +124,7 @@ def simulate(
     record_plans: bool = False,
     slots: int | None = None,
     key: PRNGKeyArray | None = None,
+    planner_keys: PRNGKeyArray | None = None,
     progress: Callable[[int, int], None] | None = None,
     rescue: bool = False,
     solver: SemismoothNewton | None = None,
@@ -138,7 +139,10 @@ def simulate(
         planner: the ego's planner; `None` means the ego plays the true game too.
         record_plans: keep every step's predicted trajectories (memory `E*S*(T+1)*nx`).
         slots: work-queue width of the batched solves (see `solve_games`).
-        key: PRNG key for stochastic planners.
+        key: PRNG key for stochastic planners (each step's `plan` gets one derived key).
+        planner_keys: `(E, ...)` one key per episode for the planner's `init` (default
+            split from `key`); give them to make an episode's draws independent of the
+            batch it is simulated in (the study uses `fold_in(seed + 1, trial)`).
         progress: called as `progress(step, steps)` after every step.
         rescue: retry failed solves with Levenberg-Marquardt steps from the warm start
             (a retry from scratch is not tried: it can jump to another equilibrium, seen
@@ -199,7 +203,14 @@ def simulate(
     history = jnp.zeros((n_ep, steps + 1, game.state_dim), x.dtype).at[:, 0].set(x)
     if planner is not None:
         key, sub = jax.random.split(key)
-        carry = planner.init(scenario, x, params, key=sub)
+        if planner_keys is None:
+            planner_keys = jax.random.split(sub, n_ep)
+        elif jnp.shape(planner_keys)[:1] != (n_ep,):
+            raise ValueError(
+                f"simulate: planner_keys has shape {jnp.shape(planner_keys)}, expected one "
+                f"key per episode ({n_ep}, ...)"
+            )
+        carry = planner.init(scenario, x, params, key=planner_keys)
         ego_fallback = fallback
     states, controls, fails, ego_fails, iters, plans, rescued = [x], [], [], [], [], [], []
     beliefs, ego_codes, ego_iters, ego_plans = [], [], [], []
