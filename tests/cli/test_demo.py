@@ -7,7 +7,8 @@ from inverse_games.cli import main
 
 def test_demo_writes_png_and_summary(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--episodes", "2"]) == 0
+    # The planning part is tested on its own below (short episodes).
+    assert main(["demo", "--out", str(out), "--episodes", "2", "--study-trials", "0"]) == 0
     png = out / "intersection_equilibria.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     summary = json.loads((out / "summary.json").read_text())
@@ -41,3 +42,15 @@ def test_demo_writes_png_and_summary(tmp_path, capsys):
 def test_demo_rejects_an_ego_start_off_the_lane(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--ego-y", "5.0"]) == 2
     assert "--ego-y" in capsys.readouterr().err
+
+
+def test_demo_planning_part_writes_its_table_and_picture(tmp_path, capsys):
+    from inverse_games.cli._demo_planning import planning_part
+
+    planning_part(tmp_path, trials=2, steps=20)
+    table = (tmp_path / "study" / "table.md").read_text()
+    for name in ("GT", "B-PinE", "B-MAP", "R-MLE", "BP-MLE", "St-BP"):
+        assert f"| {name} " in table or f" {name} |" in table
+    png = tmp_path / "bpine_episode.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert "wrote" in capsys.readouterr().out

@@ -9,7 +9,7 @@ DEMO_STEPS = 60  # enough for the cars to meet and part (they cross around step 
 SNAPSHOT_STEPS = (16, 26, 36, 46)
 
 
-def planning_part(out: Path, trials: int) -> None:
+def planning_part(out: Path, trials: int, steps: int = DEMO_STEPS) -> None:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -25,10 +25,10 @@ def planning_part(out: Path, trials: int) -> None:
 
     run = pretrained("intersection")
     scenario = run.scenario
-    config = StudyConfig(trials=trials, chunk=trials, steps=DEMO_STEPS)
+    config = StudyConfig(trials=trials, chunk=trials, steps=steps)
     folder = out / "study"
     print(
-        f"  planning study: {trials} trials x 6 planners ({DEMO_STEPS} steps each) with the "
+        f"  planning study: {trials} trials x 6 planners ({steps} steps each) with the "
         f"pretrained VAE into {folder}"
     )
     t0 = time.perf_counter()
@@ -43,15 +43,15 @@ def planning_part(out: Path, trials: int) -> None:
     planner = make_planners(scenario, run.model, config)["B-PinE"]
     keys = episode_keys(config.seed + 1, 0, trials)  # the study's own draws
     batch = simulate(
-        scenario, x0, params, steps=DEMO_STEPS, planner=planner, key=keys[0], planner_keys=keys
+        scenario, x0, params, steps=steps, planner=planner, key=keys[0], planner_keys=keys
     )
-    steps = [t for t in SNAPSHOT_STEPS if t < DEMO_STEPS]
-    hyps = jnp.asarray(batch.beliefs.hypotheses[e, jnp.asarray(steps)])
-    weights = jnp.asarray(batch.beliefs.weights[e, jnp.asarray(steps)])
-    known = jnp.repeat(flat_params(params)[e : e + 1], len(steps), axis=0)
+    shots = [t for t in SNAPSHOT_STEPS if t < steps] or [steps - 1]
+    hyps = jnp.asarray(batch.beliefs.hypotheses[e, jnp.asarray(shots)])
+    weights = jnp.asarray(batch.beliefs.weights[e, jnp.asarray(shots)])
+    known = jnp.repeat(flat_params(params)[e : e + 1], len(shots), axis=0)
     cparams = planner._params(known, hyps, weights)
     cgame = planner.contingency
-    x = jax.vmap(cgame.initial_state)(batch.states[e, jnp.asarray(steps)])
+    x = jax.vmap(cgame.initial_state)(batch.states[e, jnp.asarray(shots)])
     sol = solve_games(cgame.game, x, cparams, accept=cgame.accept(scenario.admissible))
     branches = jax.vmap(cgame.branches)(sol.trajectory)
     snapshots = [
@@ -62,7 +62,7 @@ def planning_part(out: Path, trials: int) -> None:
             ego=np.asarray(branches.states[0][i]),
             opponent=np.asarray(branches.states[1][i]),
         )
-        for i, t in enumerate(steps)
+        for i, t in enumerate(shots)
     ]
     png = plot_contingency_snapshots(
         scenario,
