@@ -10,7 +10,9 @@ Writes bench/results/evaluate.json with
 - bmap_step_ms: the same for B-MAP (sampling, clustering, ordinary solve), for scale.
 - study_1500_min: wall minutes of `inverse-games evaluate --trials 1500` (all six
   planners, `--workers 2`), read from the study folder (`study.json` sums the wall time
-  over resumed sessions); the study is run first if the folder has none.
+  over resumed sessions); the study is run first if the folder has none. For a smaller
+  study folder (`--study`), `study_min` with `study_trials` and
+  `study_1500_min_extrapolated` (linear in the trials) instead.
 - collision_rates: `{group: {planner: {"rate", "ci", "trials"}}}` from its summary, plus
   the per-planner wall seconds of the chunks and the group sizes.
 
@@ -112,8 +114,15 @@ def study(folder: Path, workers: int, skip: bool) -> dict:
     for entry in info["chunks"].values():
         for p, s in entry["seconds"].items():
             seconds[p] = seconds.get(p, 0.0) + s
+    trials = int(info["settings"]["config"]["trials"])
+    minutes = info["wall_s"] / 60
+    figures = {"study_trials": trials, "study_min": minutes}
+    if trials == 1500:
+        figures["study_1500_min"] = minutes
+    else:  # a smaller study: say so, and scale its wall time (linear in trials)
+        figures["study_1500_min_extrapolated"] = minutes * 1500 / trials
     return {
-        "study_1500_min": info["wall_s"] / 60,
+        **figures,
         "study_workers": info.get("workers"),
         "study_planner_cpu_min": {p: s / 60 for p, s in seconds.items()},
         "collision_threshold": next(iter(next(iter(summary.values())).values()))["threshold"],

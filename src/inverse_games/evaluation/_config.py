@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import json
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import equinox as eqx
 
 from ..inference import ConfigError
+from ..inference._config import read_config_file
 from ._table import PLANNERS
 
 
@@ -146,17 +145,5 @@ def load_study_config(path: str | Path | None = None, **overrides) -> StudyConfi
     `overrides`; without a path, the defaults with `overrides`."""
     if path is None:
         return study_config_from_dict({}, source="options", **overrides)
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such configuration file")
-    text = path.read_text()
-    try:
-        if path.suffix == ".json":
-            data = json.loads(text)
-        elif path.suffix == ".toml":
-            data = tomllib.loads(text)
-        else:
-            raise ConfigError(f"{path}: configuration files are .toml or .json")
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ConfigError(f"{path}: not valid {path.suffix[1:].upper()} ({err})") from None
+    data = read_config_file(path)
     return study_config_from_dict(data, source=str(path), **overrides)

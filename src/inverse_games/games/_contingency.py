@@ -141,20 +141,9 @@ class _EgoCost(eqx.Module):
         return total + jnp.where(shared, self.unused_weight * unused, 0.0)
 
 
-class _BranchCost(eqx.Module):
-    """Player `j`'s cost in branch `k`."""
-
-    base: Callable
-    branches: _Branches
-    k: int = eqx.field(static=True)
-
-    def __call__(self, states, controls, cparams: ContingencyParams):
-        xs, us, _ = self.branches.view(states, controls, self.k)
-        return self.base(xs, us, _hypothesis(cparams.params, self.k))
-
-
-class _BranchRows(eqx.Module):
-    """Player `j`'s private constraints (or the shared ones) in branch `k`."""
+class _InBranch(eqx.Module):
+    """A base-game stage function (player `j`'s cost or private constraints, or the
+    shared constraints) evaluated in branch `k`, with hypothesis `k`'s parameters."""
 
     base: Callable
     branches: _Branches
@@ -168,7 +157,7 @@ class _BranchRows(eqx.Module):
 class _AllBranches(eqx.Module):
     """Rows of a per-branch constraint for every branch, concatenated."""
 
-    rows: tuple[_BranchRows, ...]
+    rows: tuple[_InBranch, ...]
 
     def __call__(self, states, controls, cparams):
         return jnp.concatenate([r(states, controls, cparams) for r in self.rows])
@@ -323,19 +312,17 @@ class ContingencyGame(eqx.Module):
                 players.append(
                     Player(
                         dynamics=p.dynamics,
-                        cost=_BranchCost(p.cost, b, k),
+                        cost=_InBranch(p.cost, b, k),
                         constraints=None
                         if p.constraints is None
-                        else _BranchRows(p.constraints, b, k),
+                        else _InBranch(p.constraints, b, k),
                         state_bounds=p.state_bounds,
                         control_bounds=p.control_bounds,
                     )
                 )
         shared = None
         if base.shared_constraints is not None:
-            shared = _AllBranches(
-                tuple(_BranchRows(base.shared_constraints, b, k) for k in range(K))
-            )
+            shared = _AllBranches(tuple(_InBranch(base.shared_constraints, b, k) for k in range(K)))
         return TrajectoryGame(
             players=tuple(players), horizon=base.horizon, shared_constraints=shared
         )

@@ -209,6 +209,12 @@ def config_from_dict(data: dict, *, source: str = "config") -> tuple[VAEConfig, 
 
 def load_config(path: str | Path) -> tuple[VAEConfig, TrainConfig]:
     """Read a `.toml` or `.json` configuration file (see `config_from_dict`)."""
+    return config_from_dict(read_config_file(path), source=str(path))
+
+
+def read_config_file(path: str | Path) -> dict:
+    """The parsed contents of a `.toml` or `.json` configuration file; `ConfigError`
+    naming the file when it is missing, of another type, or not valid."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such configuration file")
@@ -222,7 +228,7 @@ def load_config(path: str | Path) -> tuple[VAEConfig, TrainConfig]:
             raise ConfigError(f"{path}: configuration files are .toml or .json")
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
         raise ConfigError(f"{path}: not valid {path.suffix[1:].upper()} ({err})") from None
-    return config_from_dict(data, source=str(path))
+    return data
 
 
 def config_to_dict(model: VAEConfig, train: TrainConfig) -> dict:
