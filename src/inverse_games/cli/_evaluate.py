@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     print((out / "table.md").read_text())
-    n = sum(v["trials"] for v in next(iter(summary.values())).values()) if summary else 0
-    print(f"{out}: trials.csv, summary.json, table.md, figures/ ({n} trial rows of GT's groups)")
+    n = sum(per["GT"]["trials"] for per in summary.values() if "GT" in per)
+    groups = ", ".join(f"{g} {per['GT']['trials']}" for g, per in summary.items() if "GT" in per)
+    print(f"{out}: trials.csv, summary.json, table.md, figures/ ({n} trials: {groups})")
     return 0

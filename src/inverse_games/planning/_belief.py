@@ -24,6 +24,7 @@ and `sample_prior(n, *, key) -> (n, d)` in the scenario's hidden units (a traine
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import Literal, Protocol
 
@@ -216,9 +217,12 @@ class BPinE(AbstractPlanner):
 
     @property
     def contingency(self) -> ContingencyGame:
-        return ContingencyGame(
-            self.scenario.game(), self.settings.hypotheses, shared_plan=self.shared_plan
-        )
+        return _contingency(self.scenario, self.settings.hypotheses, self.shared_plan)[0]
+
+    @property
+    def assembled(self):
+        """The contingency game as a `TrajectoryGame` (built once per scenario)."""
+        return _contingency(self.scenario, self.settings.hypotheses, self.shared_plan)[1]
 
     def _tb0(self) -> int:
         return (
@@ -234,7 +238,7 @@ class BPinE(AbstractPlanner):
         hyps = _initial_hypotheses(self.scenario, n_ep, self.settings.hypotheses, dtype)
         one = self._params(known[:1], hyps[:1], jnp.full((1, hyps.shape[1]), 1.0 / hyps.shape[1]))
         one = jax.tree_util.tree_map(lambda a: a[0], one)
-        n_z = self.contingency.game.mcp_size(dtype, one)
+        n_z = self.assembled.mcp_size(dtype, one)
         return BeliefCarry(
             known=known,
             warm=jnp.zeros((n_ep, n_z), dtype),
@@ -268,12 +272,9 @@ class BPinE(AbstractPlanner):
         )
         hyps, weights = _prune(self, hyps, weights)
         cgame = self.contingency
-        if self.shared_plan:
-            x = jax.vmap(cgame.initial_state)(history.current)
-        else:
-            x = jax.vmap(cgame.initial_state)(history.current, carry.branching)
+        x = _initial_states(cgame, history.current, carry.branching)
         sol = solve_games(
-            cgame.game,
+            self.assembled,
             x,
             self._params(carry.known, hyps, weights),
             warm_starts=carry.warm,
@@ -281,6 +282,30 @@ class BPinE(AbstractPlanner):
             accept=cgame.accept(self.scenario.admissible),
         )
         return _bpine_outputs(self, sol, carry, hyps, weights)
+
+
+def _contingency(scenario, hypotheses: int, shared_plan: bool):
+    """The contingency game and its assembled `TrajectoryGame`, cached per scenario
+    (building them traces the dynamics: milliseconds per planning step otherwise)."""
+    try:
+        return _cached_contingency(scenario, hypotheses, shared_plan)
+    except TypeError:  # an unhashable user scenario
+        return _build_contingency(scenario, hypotheses, shared_plan)
+
+
+def _build_contingency(scenario, hypotheses, shared_plan):
+    cgame = ContingencyGame(scenario.game(), hypotheses, shared_plan=shared_plan)
+    return cgame, cgame.game
+
+
+_cached_contingency = functools.lru_cache(maxsize=32)(_build_contingency)
+
+
+@eqx.filter_jit
+def _initial_states(cgame: ContingencyGame, states, branching):
+    if cgame.shared_plan:
+        return jax.vmap(cgame.initial_state)(states)
+    return jax.vmap(cgame.initial_state)(states, branching)
 
 
 @eqx.filter_jit

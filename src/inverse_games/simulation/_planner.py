@@ -10,6 +10,7 @@ fewer games per second on the intersection).
 from __future__ import annotations
 
 import abc
+import functools
 
 import equinox as eqx
 import jax
@@ -116,6 +117,21 @@ class AbstractPlanner(eqx.Module):
     ) -> tuple[Plan, PyTree]: ...
 
 
+def cached_game(scenario: AbstractScenario):
+    """`scenario.game()`, built once per (hashable) scenario. Why: building a game traces
+    its dynamics to check shapes (`TrajectoryGame.__check_init__`), milliseconds that a
+    planning step would otherwise pay on every call."""
+    try:
+        return _cached_game(scenario)
+    except TypeError:  # an unhashable user scenario: build it every time
+        return scenario.game()
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_game(scenario):
+    return scenario.game()
+
+
 class GameCarry(eqx.Module):
     """Carry of a planner that solves one ordinary game per step: its parameters
     `(E, ...)` and the warm start `(E, n_z)`."""
@@ -135,14 +151,14 @@ def solve_plan(
     `Plan` (ego controls of the equilibrium) and the carry with the shifted warm start
     (kept unchanged where the solve failed)."""
     sol = solve_games(
-        scenario.game(),
+        cached_game(scenario),
         state,
         carry.params,
         warm_starts=carry.warm,
         solver=solver,
         accept=scenario.admissible,
     )
-    warm = _keep_converged(sol.converged, jax.vmap(lambda s: s.shifted())(sol), carry.warm)
+    warm = _next_warm(sol, carry.warm)
     plan = Plan(
         controls=sol.controls[0],
         ok=sol.converged,
@@ -153,8 +169,11 @@ def solve_plan(
 
 
 @eqx.filter_jit
-def _keep_converged(ok, new, old):
-    return jnp.where(ok[:, None], new, old)
+def _next_warm(sol, old):
+    """The shifted solution where it converged, the old warm start elsewhere (jitted:
+    eager, the shift's slicing op by op costs a millisecond per step)."""
+    new = jax.vmap(lambda s: s.shifted())(sol)
+    return jnp.where(sol.converged[:, None], new, old)
 
 
 class GroundTruth(AbstractPlanner):
