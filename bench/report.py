@@ -119,6 +119,26 @@ def main() -> None:
             )
         )
         print(f"| learned prior's mode weights (`prior_mode_weights`) | {w} | |")
+    ev_path = RESULTS / "evaluate.json"
+    if ev_path.exists():
+        ev = json.loads(ev_path.read_text())
+        print(
+            f"| one B-PinE planning step, one episode (`bpine_step_ms`) | "
+            f"{ev['bpine_step_ms']:.1f} ms (p90 {ev['bpine_step_ms_p90']:.1f}) | <= 20 |"
+        )
+        print(
+            f"| one R-MLE planning step (`rmle_step_ms`) | {ev['rmle_step_ms']:.1f} ms "
+            f"(p90 {ev['rmle_step_ms_p90']:.1f}) | |"
+        )
+        if "study_1500_min" in ev:
+            study = f"{ev['study_1500_min']:.1f} min"
+        else:
+            study = (
+                f"{ev['study_trials']} trials in {ev['study_min']:.1f} min; 1500 extrapolated "
+                f"{ev['study_1500_min_extrapolated']:.0f} min"
+            )
+        name = "Monte Carlo study, six planners, 2 workers (`study_1500_min`)"
+        print(f"| {name} | {study} | <= 60 |")
     peer = solver.get("nashopt", {})
     for name, row in peer.items():
         if not row.get("available"):

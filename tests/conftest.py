@@ -31,3 +31,20 @@ def toy_run(toy_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("toy") / "run"
     train(toy_dataset, out, model_config=SMALL, train_config=FAST, progress=False)
     return out
+
+
+# Hand-built episode batches for tests/evaluation (one conftest for the whole suite:
+# test folders have no __init__, so a second conftest.py would shadow this module for
+# `from conftest import ...`).
+@pytest.fixture
+def make_batch():
+    from _eval_batches import build_batch
+
+    return build_batch
+
+
+@pytest.fixture
+def make_states():
+    from _eval_batches import car_states
+
+    return car_states

@@ -3,7 +3,6 @@ read the arrays, so the trajectories need not obey the dynamics)."""
 
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from inverse_games.simulation import EpisodeBatch
 
@@ -38,13 +37,3 @@ def car_states(ego_xy, opp_xy):
     return np.concatenate(
         [ego_xy, zeros, zeros + np.pi / 2, opp_xy, zeros, zeros - np.pi / 2], axis=-1
     )
-
-
-@pytest.fixture
-def make_batch():
-    return build_batch
-
-
-@pytest.fixture
-def make_states():
-    return car_states
