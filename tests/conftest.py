@@ -48,3 +48,20 @@ def make_states():
     from _eval_batches import car_states
 
     return car_states
+
+
+_LAST_FOLDER = []
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_code_between_folders(request):
+    """Drop JAX's compiled executables whenever the tests move to another folder. Why:
+    every XLA:CPU executable keeps memory mappings, and one process compiling the whole
+    suite's solvers reached the kernel's limit of 65530 maps (vm.max_map_count): XLA
+    then crashed with a segmentation fault while compiling, deep into the suite. Modules
+    of one folder share compilations, so clearing per folder costs little."""
+    folder = request.path.parent
+    if _LAST_FOLDER and _LAST_FOLDER[-1] != folder:
+        jax.clear_caches()
+    _LAST_FOLDER[:] = [folder]
+    yield
