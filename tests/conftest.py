@@ -1,9 +1,17 @@
 """Test configuration shared by all test modules: float64 JAX, and the toy-line fixtures
 of the inference and CLI tests (a small dataset and a short training run on it)."""
 
+import signal
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+# A test runner started in the background of a non-interactive shell (`cmd &`) inherits
+# an ignored SIGINT, which its subprocesses keep across exec: the Ctrl-C tests would then
+# test nothing and fail. Restore Python's own handler (children then get the default).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import pytest  # noqa: E402
 from _toy import ToyLine  # noqa: E402
