@@ -270,13 +270,13 @@ class BPinE(AbstractPlanner):
         hyps, weights = _cluster(
             self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys
         )
-        hyps, weights = _prune(self, hyps, weights)
+        hyps, weights, cparams = _game_inputs(self, carry.known, hyps, weights)
         cgame = self.contingency
         x = _initial_states(cgame, history.current, carry.branching)
         sol = solve_games(
             self.assembled,
             x,
-            self._params(carry.known, hyps, weights),
+            cparams,
             warm_starts=carry.warm,
             solver=self.settings.solver,
             accept=cgame.accept(self.scenario.admissible),
@@ -309,8 +309,11 @@ def _initial_states(cgame: ContingencyGame, states, branching):
 
 
 @eqx.filter_jit
-def _prune(planner, hyps, weights):
-    return planner.pruned(hyps, weights)
+def _game_inputs(planner, known, hyps, weights):
+    """Pruned hypotheses and weights, and the contingency game's parameters (jitted: the
+    nested vmap of `with_hidden` op by op would cost every planning step)."""
+    hyps, weights = planner.pruned(hyps, weights)
+    return hyps, weights, planner._params(known, hyps, weights)
 
 
 @eqx.filter_jit
