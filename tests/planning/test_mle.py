@@ -211,18 +211,22 @@ def test_intersection_gradient_matches_finite_differences_and_descends():
     guess = jnp.array([[0.2, -0.12], [0.0, -0.3]])
     # The planner's step with a tiny rate and no clip or box in the way: grad = -step/lr.
     lr = 1e-4
-    probe = MaximumLikelihood.uniform(scn, learning_rate=lr, clip=1e6, tolerance=0.0, steps=1)
+    # Solved to 1e-8 (not the planners' 1e-6): central differences with h = 1e-5 need it.
+    tight = STEP_SOLVER
+    probe = MaximumLikelihood.uniform(
+        scn, learning_rate=lr, clip=1e6, tolerance=0.0, steps=1, solver=tight
+    )
     carry = probe.init_from(x0, params, guess)
     stepped, _ = probe.estimate(carry, history)
     grad = np.asarray(guess - stepped.estimate) / lr
     # Central differences of the window loss, warm-started from the solution at `guess`.
-    _, (loss0, sol) = window_loss(guess, scn, carry.known, first, seen, carry.window_warm)
+    _, (loss0, sol) = window_loss(guess, scn, carry.known, first, seen, carry.window_warm, tight)
     h = 1e-5
     fd = np.zeros((2, 2))
     for i in range(2):
         e = jnp.zeros((2, 2)).at[:, i].set(h)
-        up = window_loss(guess + e, scn, carry.known, first, seen, sol.mcp.z)[1][0]
-        down = window_loss(guess - e, scn, carry.known, first, seen, sol.mcp.z)[1][0]
+        up = window_loss(guess + e, scn, carry.known, first, seen, sol.mcp.z, tight)[1][0]
+        down = window_loss(guess - e, scn, carry.known, first, seen, sol.mcp.z, tight)[1][0]
         fd[:, i] = np.asarray(up - down) / (2 * h)
     np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
     assert np.all(np.abs(grad) > 1e-3)  # a point where the gradient is informative

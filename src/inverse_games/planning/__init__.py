@@ -12,6 +12,7 @@
 from ._belief import BMAP, BeliefCarry, BeliefModel, BeliefSettings, BPinE, StaticPrior
 from ._kmeans import Clusters, kmeans
 from ._mle import MaximumLikelihood, MLECarry, MLEConfig, flat_params, window_loss
+from ._solver import PLAN_SOLVER
 
 __all__ = [
     "BMAP",
@@ -23,6 +24,7 @@ __all__ = [
     "MLECarry",
     "MLEConfig",
     "MaximumLikelihood",
+    "PLAN_SOLVER",
     "StaticPrior",
     "flat_params",
     "kmeans",

@@ -36,10 +36,11 @@ from jaxtyping import Array, Float, Int, PRNGKeyArray, PyTree
 
 from ..games import ContingencyGame, ContingencyParams, solve_games
 from ..scenarios import AbstractScenario
-from ..simulation import STEP_SOLVER, AbstractPlanner, Belief, GameCarry, Plan, solve_plan
+from ..simulation import AbstractPlanner, Belief, GameCarry, Plan, solve_plan
 from ..solver import SemismoothNewton
 from ._kmeans import kmeans
 from ._mle import flat_params
+from ._solver import PLAN_SOLVER
 
 
 class BeliefModel(Protocol):
@@ -55,14 +56,14 @@ class BeliefSettings(eqx.Module):
         samples: posterior samples per step (1000 in the paper).
         hypotheses: k-means clusters `K` (2 in the paper).
         kmeans_iterations, kmeans_restarts: Lloyd iterations and k-means++ restarts.
-        solver: options of the game solves.
+        solver: options of the game solves (`PLAN_SOLVER`).
     """
 
     samples: int = eqx.field(default=1000, static=True)
     hypotheses: int = eqx.field(default=2, static=True)
     kmeans_iterations: int = eqx.field(default=30, static=True)
     kmeans_restarts: int = eqx.field(default=4, static=True)
-    solver: SemismoothNewton = STEP_SOLVER
+    solver: SemismoothNewton = PLAN_SOLVER
 
     def __check_init__(self):
         if self.hypotheses < 1:
@@ -394,7 +395,7 @@ class StaticPrior(AbstractPlanner):
 
     scenario: AbstractScenario
     model: PyTree
-    solver: SemismoothNewton = STEP_SOLVER
+    solver: SemismoothNewton = PLAN_SOLVER
 
     def init(self, scenario, initial_states, true_params, *, key):
         del scenario

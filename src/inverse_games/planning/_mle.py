@@ -40,8 +40,9 @@ from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray, PyTree
 from ..games import shift_warm_start, solve_games
 from ..inference import StructuredVAE
 from ..scenarios import AbstractScenario
-from ..simulation import STEP_SOLVER, AbstractPlanner, Belief, GameCarry, History, solve_plan
+from ..simulation import AbstractPlanner, Belief, GameCarry, History, solve_plan
 from ..solver import SemismoothNewton
+from ._solver import PLAN_SOLVER
 
 
 class MLEConfig(eqx.Module):
@@ -56,7 +57,7 @@ class MLEConfig(eqx.Module):
             the authors' code).
         init: the first estimate: `"uniform"` in `scenario.hidden_box` (R-MLE) or one
             sample of a learned prior (BP-MLE).
-        solver: options of every solve (window solves and the plan's).
+        solver: options of every solve (window solves and the plan's; `PLAN_SOLVER`).
     """
 
     steps: int = eqx.field(default=10, static=True)
@@ -64,7 +65,7 @@ class MLEConfig(eqx.Module):
     clip: float = 50.0
     tolerance: float = 1e-4
     init: Literal["uniform", "prior"] = eqx.field(default="uniform", static=True)
-    solver: SemismoothNewton = STEP_SOLVER
+    solver: SemismoothNewton = PLAN_SOLVER
 
     def __check_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -125,7 +126,7 @@ def window_loss(
     first: Float[Array, "E nx"],
     seen: Float[Array, "E T nx"],
     warm: Float[Array, "E n_z"],
-    solver: SemismoothNewton = STEP_SOLVER,
+    solver: SemismoothNewton = PLAN_SOLVER,
 ):
     """Total squared observation mismatch of `E` windows, differentiable in `goals`.
 
