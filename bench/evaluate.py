@@ -88,8 +88,8 @@ def study(folder: Path, workers: int, skip: bool) -> dict:
             return {}
         cmd = [
             sys.executable,
-            "-m",
-            "inverse_games.cli._main",
+            "-c",  # the installed command's entry point (`-m` of a submodule warns)
+            "import sys; from inverse_games.cli import main; sys.exit(main())",
             "evaluate",
             "--run",
             "pretrained:intersection",

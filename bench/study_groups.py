@@ -1,0 +1,175 @@
+"""How the study's conclusions depend on the grouping rule, and a B-PinE variant on S1.
+
+Reads a finished study folder (default bench/data/study1500), re-simulates its GT runs
+(deterministic: the recomputed GT minimum distances are checked against trials.csv) and
+writes bench/results/study_groups.json with
+
+- group_sizes: `{rule: {S1, S2, S3}}` for the crossing rule (the study's) and the box
+  rule (`intersection_groups(rule="box")`);
+- collision_rates_box: the study's collision table regrouped by the box rule (same
+  threshold, same trials, Wilson 95% intervals);
+- crossing_margin_s: for left turns, how long before the opponent the ego passes the
+  paths' crossing point in GT (seconds; negative: the opponent first), as percentiles;
+- variants: `{name: {"trials", "collisions", "rate", "ci", "ego_failure_rate"}}` for
+  B-PinE variants (branching time "divergence"; prune_weight 0) replayed on the S1
+  trials (crossing rule), next to the study's own B-PinE on the same trials.
+
+Usage: python bench/study_groups.py [--study DIR] [--no-variants]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from inverse_games._io import atomic_path  # noqa: E402
+from inverse_games.data import episode_keys  # noqa: E402
+from inverse_games.evaluation import (  # noqa: E402
+    StudyConfig,
+    intersection_groups,
+    path_crossing_times,
+    read_trials_csv,
+    study_config_from_dict,
+    summarise,
+    trial_inputs,
+    turns_left,
+)
+from inverse_games.evaluation._stats import wilson_interval  # noqa: E402
+from inverse_games.inference import load_run  # noqa: E402
+from inverse_games.planning import BeliefSettings, BPinE  # noqa: E402
+from inverse_games.simulation import simulate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+
+
+def _cat(parts):
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
+
+
+def gt_runs(scenario, config: StudyConfig):
+    """States `(N, S + 1, nx)` and params of every trial's GT run, chunk by chunk as the
+    study ran them."""
+    steps = config.steps or scenario.episode_steps
+    states, params = [], []
+    for start in range(0, config.trials, config.chunk):
+        x0, p = trial_inputs(scenario, config.seed, start, start + config.chunk)
+        keys = episode_keys(config.seed + 1, start, start + config.chunk)
+        batch = simulate(scenario, x0, p, steps=steps, key=keys[0], planner_keys=keys)
+        n = min(config.chunk, config.trials - start)
+        states.append(np.asarray(batch.states)[:n])
+        params.append(jax.tree_util.tree_map(lambda a, n=n: a[:n], p))
+    return np.concatenate(states), _cat(params)
+
+
+class _Batch:  # what intersection_groups reads
+    def __init__(self, states, params):
+        self.states, self.params = states, params
+
+
+def variant_rates(scenario, model, config, trials, threshold, variants) -> dict:
+    x0s, ps, ks = [], [], []
+    for t in trials:
+        x0, p = trial_inputs(scenario, config.seed, t, t + 1)
+        x0s.append(x0)
+        ps.append(p)
+        ks.append(episode_keys(config.seed + 1, t, t + 1))
+    x0, params, keys = jnp.concatenate(x0s), _cat(ps), jnp.concatenate(ks)
+    settings = BeliefSettings(samples=config.samples, hypotheses=config.hypotheses)
+    out = {}
+    for name, options in variants.items():
+        tic = time.perf_counter()
+        planner = BPinE(scenario, model, settings, **options)
+        batch = simulate(
+            scenario,
+            x0,
+            params,
+            steps=config.steps or scenario.episode_steps,
+            planner=planner,
+            key=keys[0],
+            planner_keys=keys,
+        )
+        nx0 = scenario.game().state_dims[0]
+        s = np.asarray(batch.states)
+        d = np.linalg.norm(s[..., 0:2] - s[..., nx0 : nx0 + 2], axis=-1).min(axis=1)
+        k, n = int(np.sum(d < threshold)), len(trials)
+        out[name] = {
+            "options": {key: str(v) for key, v in options.items()},
+            "trials": n,
+            "collisions": k,
+            "rate": k / n,
+            "ci": list(wilson_interval(k, n)),
+            "ego_failure_rate": float(np.asarray(batch.ego_failures).mean()),
+            "min_distance_median": float(np.median(d)),
+            "seconds": time.perf_counter() - tic,
+        }
+        print(f"{name}: {k}/{n} collisions, {out[name]['seconds']:.0f} s", flush=True)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--study", type=Path, default=HERE / "data" / "study1500")
+    parser.add_argument("--no-variants", action="store_true")
+    args = parser.parse_args()
+    info = json.loads((args.study / "study.json").read_text())
+    config = study_config_from_dict(info["settings"]["config"])
+    run = load_run(info["settings"]["run"]["folder"])
+    scenario = run.scenario
+    rows = read_trials_csv(args.study / "trials.csv")
+    states, params = gt_runs(scenario, config)
+    gt_rows = sorted((r for r in rows if r["planner"] == "GT"), key=lambda r: r["trial"])
+    nx0 = scenario.game().state_dims[0]
+    gt_min = np.linalg.norm(states[..., 0:2] - states[..., nx0 : nx0 + 2], axis=-1).min(1)
+    np.testing.assert_allclose(gt_min, [r["min_distance"] for r in gt_rows], rtol=1e-9)
+    batch = _Batch(states, params)
+    groups = {rule: intersection_groups(scenario, batch, rule=rule) for rule in ("crossing", "box")}
+    assert [r["group"] for r in gt_rows] == groups["crossing"].tolist()
+    sizes = {
+        rule: {g: int(np.sum(v == g)) for g in ("S1", "S2", "S3")} for rule, v in groups.items()
+    }
+    box_rows = [dict(r, group=str(groups["box"][r["trial"]])) for r in rows]
+    threshold = float(gt_min.min())
+    box = summarise(box_rows, threshold=threshold)
+    left = turns_left(scenario, params)
+    ego_t, opp_t = path_crossing_times(states[..., 0:2], states[..., nx0 : nx0 + 2])
+    margin = (opp_t - ego_t)[left] * scenario.dt
+    margin = margin[np.isfinite(margin)]
+    out = {
+        "study": str(args.study),
+        "threshold": threshold,
+        "group_sizes": sizes,
+        "collision_rates_box": {
+            g: {
+                p: {"rate": s["rate"], "ci": s["ci"], "trials": s["trials"]} for p, s in per.items()
+            }
+            for g, per in box.items()
+        },
+        "crossing_margin_s": {
+            f"p{q}": float(np.percentile(margin, q)) for q in (5, 10, 18, 25, 50, 75, 95)
+        },
+    }
+    print(json.dumps(out["group_sizes"]), json.dumps(out["crossing_margin_s"]))
+    if not args.no_variants:
+        s1 = [int(t) for t in np.nonzero(groups["crossing"] == "S1")[0]]
+        variants = {
+            "B-PinE (study settings)": {},
+            "B-PinE divergence branching": {"branching_time": "divergence"},
+            "B-PinE no pruning": {"prune_weight": 0.0},
+        }
+        out["variants_S1"] = variant_rates(scenario, run.model, config, s1, threshold, variants)
+    path = HERE / "results" / "study_groups.json"
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
