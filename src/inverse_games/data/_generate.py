@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import __version__
 from .._parallel import require_ray, run_tasks, sigint_ignored
-from ..scenarios import SCENARIOS, AbstractScenario
+from ..scenarios import SCENARIOS, AbstractScenario, flat_params
 from ..simulation import simulate
 from ._format import (
     FORMAT,
@@ -71,11 +71,6 @@ def episode_keys(seed: int, start: int, stop: int) -> jax.Array:
     return jax.vmap(lambda e: jax.random.fold_in(base, e))(jnp.arange(start, stop))
 
 
-def _flat_params(params) -> np.ndarray:
-    leaves = jax.tree_util.tree_leaves(params)
-    return np.concatenate([np.asarray(p).reshape(len(p), -1) for p in leaves], axis=1)
-
-
 def simulate_chunk(scenario, settings, start, stop, progress=None) -> dict[str, np.ndarray]:
     """Simulate episodes `[start, stop)` and cut their windows.
 
@@ -111,7 +106,7 @@ def simulate_chunk(scenario, settings, start, stop, progress=None) -> dict[str, 
         "episode": np.arange(start, stop),
         "states": states,
         "controls": np.asarray(batch.controls),
-        "params": _flat_params(params),
+        "params": np.asarray(flat_params(params)),
         "failures": np.asarray(batch.failures),
         "truth": truth,
         "window_episode": np.concatenate(w_ep),

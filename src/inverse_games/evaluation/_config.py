@@ -9,14 +9,13 @@ closest known one suggested), a value of the wrong type or out of range raises a
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from pathlib import Path
 from typing import Any
 
 import equinox as eqx
 
 from ..inference import ConfigError
-from ..inference._config import read_config_file
+from ..inference._config import build_table, read_config_file
 from ._table import PLANNERS
 
 
@@ -107,20 +106,10 @@ def study_config_from_dict(data: dict, *, source: str = "config", **overrides) -
         raise ConfigError(f"{source}: unknown table(s) {sorted(set(data) - {'study'})}")
     if not isinstance(table, dict):
         raise ConfigError(f"{source}: [study] must be a table, got {table!r}")
-    fields = {f.name: f for f in dataclasses.fields(StudyConfig)}
-    kwargs = {}
-    for key, value in {**table, **{k: v for k, v in overrides.items() if v is not None}}.items():
-        if key not in fields:
-            close = difflib.get_close_matches(key, list(fields), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(
-                f"{source}: [study] unknown key {key!r}{hint} (known: {sorted(fields)})"
-            )
-        kwargs[key] = _coerce(key, fields[key].default, value, source)
-    try:
-        return StudyConfig(**kwargs)
-    except ConfigError as err:
-        raise ConfigError(f"{source}: {err}") from None
+    entries = {**table, **{k: v for k, v in overrides.items() if v is not None}}
+    return build_table(
+        StudyConfig, "study", entries, source, lambda f, v: _coerce(f.name, f.default, v, source)
+    )
 
 
 def _coerce(key: str, default: Any, value: Any, source: str) -> Any:

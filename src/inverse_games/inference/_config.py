@@ -12,6 +12,7 @@ import dataclasses
 import difflib
 import json
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -190,21 +191,34 @@ def config_from_dict(data: dict, *, source: str = "config") -> tuple[VAEConfig, 
         entries = data.get(table, {})
         if not isinstance(entries, dict):
             raise ConfigError(f"{source}: [{table}] must be a table, got {entries!r}")
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        kwargs = {}
-        for key, value in entries.items():
-            if key not in fields:
-                close = difflib.get_close_matches(key, list(fields), n=1)
-                hint = f"; did you mean {close[0]!r}?" if close else ""
-                raise ConfigError(
-                    f"{source}: [{table}] unknown key {key!r}{hint} (known: {sorted(fields)})"
-                )
-            kwargs[key] = _coerce(table, fields[key], value)
-        try:
-            built.append(cls(**kwargs))
-        except ConfigError as err:
-            raise ConfigError(f"{source}: {err}") from None
+        built.append(
+            build_table(cls, table, entries, source, lambda f, v, t=table: _coerce(t, f, v))
+        )
     return built[0], built[1]
+
+
+def build_table(
+    cls: type, table: str, entries: dict, source: str, coerce: Callable[[Any, Any], Any]
+):
+    """`cls(**entries)` for one parsed `[table]`: every key must be a field of `cls` (an
+    unknown one raises `ConfigError` with the closest known key suggested), each value is
+    converted by `coerce(field, value)` (which raises `ConfigError` for a wrong type), and
+    a `ConfigError` of `cls`'s own checks is prefixed with `source`. Shared by every
+    configuration file of the package (`[model]`, `[train]`, `[study]`)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in entries.items():
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"{source}: [{table}] unknown key {key!r}{hint} (known: {sorted(fields)})"
+            )
+        kwargs[key] = coerce(fields[key], value)
+    try:
+        return cls(**kwargs)
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from None
 
 
 def load_config(path: str | Path) -> tuple[VAEConfig, TrainConfig]:

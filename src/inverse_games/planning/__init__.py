@@ -9,9 +9,10 @@
 - The oracle `inverse_games.simulation.GroundTruth` (GT) completes the paper's set.
 """
 
+from ..scenarios import flat_params  # re-exported: where planners' users met it first
 from ._belief import BMAP, BeliefCarry, BeliefModel, BeliefSettings, BPinE, StaticPrior
 from ._kmeans import Clusters, kmeans
-from ._mle import MaximumLikelihood, MLECarry, MLEConfig, flat_params, window_loss
+from ._mle import MaximumLikelihood, MLECarry, MLEConfig, window_loss
 from ._solver import PLAN_SOLVER
 
 __all__ = [

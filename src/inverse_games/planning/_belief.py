@@ -35,11 +35,10 @@ import numpy as np
 from jaxtyping import Array, Float, Int, PRNGKeyArray, PyTree
 
 from ..games import ContingencyGame, ContingencyParams, solve_games
-from ..scenarios import AbstractScenario
+from ..scenarios import AbstractScenario, flat_params
 from ..simulation import AbstractPlanner, Belief, GameCarry, Plan, solve_plan
 from ..solver import SemismoothNewton
 from ._kmeans import kmeans
-from ._mle import flat_params
 from ._solver import PLAN_SOLVER
 
 

@@ -39,7 +39,7 @@ from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray, PyTree
 
 from ..games import shift_warm_start, solve_games
 from ..inference import StructuredVAE
-from ..scenarios import AbstractScenario
+from ..scenarios import AbstractScenario, flat_params
 from ..simulation import AbstractPlanner, Belief, GameCarry, History, solve_plan
 from ..solver import SemismoothNewton
 from ._solver import PLAN_SOLVER
@@ -110,13 +110,6 @@ class MLECarry(eqx.Module):
     gradient_steps: Int[Array, " E"]
     window_failures: Int[Array, " E"]
     loss: Float[Array, " E"]
-
-
-def flat_params(params: PyTree) -> Float[Array, "E P"]:
-    """`(E, P)` flat parameters of a batch (leaves flattened and concatenated, as the
-    datasets store them; the layout `scenario.with_hidden` reads)."""
-    leaves = jax.tree_util.tree_leaves(params)
-    return jnp.concatenate([jnp.reshape(p, (p.shape[0], -1)) for p in leaves], axis=1)
 
 
 def window_loss(

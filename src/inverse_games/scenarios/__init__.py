@@ -1,6 +1,6 @@
 """Built-in scenarios of the paper, each with all its parameters in one place."""
 
-from ._base import AbstractScenario
+from ._base import AbstractScenario, flat_params
 from ._highway import Highway
 from ._intersection import Intersection, road_polygon
 from ._prior import GoalMixture
@@ -31,6 +31,7 @@ __all__ = [
     "GoalMixture",
     "Highway",
     "Intersection",
+    "flat_params",
     "register_scenario",
     "road_polygon",
 ]

@@ -95,3 +95,11 @@ class AbstractScenario(eqx.Module):
     def sample_episodes(self, keys: PRNGKeyArray) -> tuple[Array, PyTree]:
         """`sample_episode` vmapped over a batch of keys."""
         return jax.vmap(lambda k: self.sample_episode(key=k))(keys)
+
+
+def flat_params(params: PyTree) -> Float[Array, "E P"]:
+    """`(E, P)` flat game parameters of a batch: every leaf flattened per episode and the
+    leaves concatenated in pytree order. This is the layout the datasets store and the
+    `known` argument of `AbstractScenario.with_hidden`."""
+    leaves = jax.tree_util.tree_leaves(params)
+    return jnp.concatenate([jnp.reshape(jnp.asarray(p), (len(p), -1)) for p in leaves], axis=1)
