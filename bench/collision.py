@@ -34,7 +34,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from inverse_games._io import atomic_path  # noqa: E402
-from inverse_games.data._generate import episode_keys  # noqa: E402
+from inverse_games.data import episode_keys  # noqa: E402
 from inverse_games.games import Player, TrajectoryGame  # noqa: E402
 from inverse_games.scenarios import Intersection  # noqa: E402
 from inverse_games.scenarios._intersection import _GoalCost, _Separation  # noqa: E402

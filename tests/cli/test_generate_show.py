@@ -19,6 +19,7 @@ import pytest  # noqa: E402
 
 import inverse_games.data._format as fmt  # noqa: E402
 import inverse_games.data._generate as gen  # noqa: E402
+import inverse_games.data._shards as shards  # noqa: E402
 from inverse_games.cli import main  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
 from inverse_games.scenarios import Highway  # noqa: E402
@@ -245,16 +246,16 @@ def test_ctrl_c_stops_a_parallel_generate_at_once_and_the_rerun_finishes_it(tmp_
     assert not [n for n in names if n.startswith(".")], names  # no temporary files
     assert all(re.fullmatch(r"shard-\d{5}\.npz", n) for n in names - {"manifest.json"})
 
-    calls, real = [], gen.simulate_chunk
+    calls, real = [], shards.simulate_chunk
 
     def counting(scenario, settings, start, stop, progress=None):
         calls.append((start, stop))
         return real(scenario, settings, start, stop, progress=progress)
 
-    monkeypatch.setattr(gen, "simulate_chunk", counting)
+    monkeypatch.setattr(shards, "simulate_chunk", counting)
     settings = dict(episodes=episodes, chunk=1, seed=0, val_fraction=0.2, progress=False)
     generate_dataset(Highway(), out, **settings)  # the CLI's settings, in this process
-    unfinished = [(e, e + 1) for e in range(episodes) if gen.shard_name(e) not in recorded]
+    unfinished = [(e, e + 1) for e in range(episodes) if shards.shard_name(e) not in recorded]
     assert calls == unfinished
     calls.clear()
     fresh = generate_dataset(Highway(), tmp_path / "uninterrupted", **settings)

@@ -21,8 +21,13 @@ import pytest  # noqa: E402
 
 import inverse_games.data._format as fmt  # noqa: E402
 import inverse_games.data._generate as gen  # noqa: E402
-from inverse_games.data import DatasetError, generate_dataset, load_dataset  # noqa: E402
-from inverse_games.data._generate import episode_keys  # noqa: E402
+import inverse_games.data._shards as shards  # noqa: E402
+from inverse_games.data import (  # noqa: E402
+    DatasetError,
+    episode_keys,  # noqa: E402
+    generate_dataset,
+    load_dataset,
+)
 from inverse_games.scenarios import Highway, Intersection  # noqa: E402
 
 SETTINGS = dict(
@@ -63,13 +68,13 @@ def copy(reference, tmp_path) -> Path:
 
 def count_chunks(monkeypatch) -> list:
     """Patch `simulate_chunk` to record the `(start, stop)` of every chunk simulated."""
-    calls, real = [], gen.simulate_chunk
+    calls, real = [], shards.simulate_chunk
 
     def counting(scenario, settings, start, stop, progress=None):
         calls.append((start, stop))
         return real(scenario, settings, start, stop, progress=progress)
 
-    monkeypatch.setattr(gen, "simulate_chunk", counting)
+    monkeypatch.setattr(shards, "simulate_chunk", counting)
     return calls
 
 

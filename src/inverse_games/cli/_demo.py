@@ -161,8 +161,7 @@ def run(args: argparse.Namespace) -> int:
 def _dataset_part(config, out: Path, episodes: int) -> None:
     import numpy as np
 
-    from ..data import generate_dataset, load_dataset
-    from ..data._generate import episode_keys
+    from ..data import episode_keys, generate_dataset, load_dataset
     from ..simulation import simulate
     from ..viz import animate_episode, plot_episode, plot_goal_prior
 

@@ -24,8 +24,7 @@ def run(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from ..data import load_dataset
-    from ..data._generate import episode_keys
+    from ..data import episode_keys, load_dataset
     from ..simulation import simulate
     from ..viz import animate_episode, plot_episode, plot_goal_prior
 

@@ -2,7 +2,8 @@
 
 from ._dataset import Dataset, load_dataset
 from ._format import FORMAT, VERSION, DatasetError
-from ._generate import episode_keys, generate_dataset, scenario_config, scenario_from_config
+from ._generate import generate_dataset, scenario_config, scenario_from_config
+from ._shards import episode_keys
 from ._windows import extract_windows, window_starts
 
 __all__ = [

@@ -3,21 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
-import os
-import queue
-import signal
 import time
-import traceback
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .. import __version__
-from .._parallel import require_ray, run_tasks, sigint_ignored
-from ..scenarios import SCENARIOS, AbstractScenario, flat_params
-from ..simulation import simulate
+from .._parallel import require_ray
+from ..scenarios import SCENARIOS, AbstractScenario
 from ._format import (
     FORMAT,
     MANIFEST,
@@ -27,9 +20,12 @@ from ._format import (
     sha256,
     shard_name,
     write_manifest,
-    write_shard,
 )
-from ._windows import extract_windows
+from ._shards import (
+    _remove_stale_temporaries,
+    _simulate_shard,
+)
+from ._workers import generate_parallel, generate_ray
 
 # Settings that define a dataset: a resumed run must match all of them.
 _SETTINGS = (
@@ -65,58 +61,6 @@ def scenario_from_config(entry: dict) -> AbstractScenario:
         raise DatasetError(f"scenario {name!r}: bad configuration ({err})") from None
 
 
-def episode_keys(seed: int, start: int, stop: int) -> jax.Array:
-    """Per-episode PRNG keys: episode `e` always gets the same key, whatever the chunking."""
-    base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda e: jax.random.fold_in(base, e))(jnp.arange(start, stop))
-
-
-def simulate_chunk(scenario, settings, start, stop, progress=None) -> dict[str, np.ndarray]:
-    """Simulate episodes `[start, stop)` and cut their windows.
-
-    A short last chunk is padded with the following episode indices (simulated, then
-    dropped) so that every chunk has the same batch shape: one compilation per run, and
-    identical arithmetic for every chunk.
-    """
-    n = stop - start
-    pad_stop = start + settings["chunk"]
-    x0, params = scenario.sample_episodes(episode_keys(settings["seed"], start, pad_stop))
-    batch = simulate(scenario, x0, params, steps=settings["steps"], progress=progress)
-    batch, params = jax.tree_util.tree_map(lambda a: a[:n], (batch, params))
-    states = np.asarray(batch.states)
-    truth = np.asarray(jax.vmap(scenario.truth)(params))
-    obs_all = np.asarray(jax.vmap(scenario.observe)(batch.states))
-    w_ep, w_start, w_init, w_obs, w_truth = [], [], [], [], []
-    for i, e in enumerate(range(start, stop)):
-        starts, init, observed = extract_windows(
-            states[i], obs_all[i], settings["window"], settings["stride"]
-        )
-        if settings["observation_noise"] > 0:
-            # numpy generator seeded by (seed, episode): reproducible, chunking-independent.
-            rng = np.random.default_rng([settings["seed"], e, 1])
-            observed = observed + settings["observation_noise"] * rng.standard_normal(
-                observed.shape
-            )
-        w_ep.append(np.full(len(starts), e))
-        w_start.append(starts)
-        w_init.append(init)
-        w_obs.append(observed)
-        w_truth.append(np.repeat(truth[i][None], len(starts), axis=0))
-    return {
-        "episode": np.arange(start, stop),
-        "states": states,
-        "controls": np.asarray(batch.controls),
-        "params": np.asarray(flat_params(params)),
-        "failures": np.asarray(batch.failures),
-        "truth": truth,
-        "window_episode": np.concatenate(w_ep),
-        "window_start": np.concatenate(w_start),
-        "initial_states": np.concatenate(w_init),
-        "observations": np.concatenate(w_obs),
-        "window_truth": np.concatenate(w_truth),
-    }
-
-
 # Default chunking. Lockstep batches are cheaper per episode when wider (every step waits
 # for its slowest solve, and each step's dispatch is paid once per batch: measured 517
 # episode steps/s with 350 episodes in flight, 407 with 100, one process), but a chunk is
@@ -139,20 +83,6 @@ def default_chunk(episodes: int) -> int:
 
 
 # Temporary files of interrupted writes (`atomic_path` names them `.<stem>.tmp-*`).
-_STALE = (".shard-*.tmp-*", f".{Path(MANIFEST).stem}.tmp-*")
-
-
-def _remove_stale_temporaries(out: Path) -> None:
-    """Remove half-written shards and manifests left by a killed run (they are never read:
-    only files named in the manifest are)."""
-    for pattern in _STALE:
-        for path in out.glob(pattern):
-            try:
-                path.unlink()
-            except FileNotFoundError:
-                pass
-
-
 def generate_dataset(
     scenario: AbstractScenario,
     out: str | Path,
@@ -297,9 +227,9 @@ def generate_dataset(
 
     try:
         if ray_address is not None:
-            _generate_ray(scenario, settings, out, todo, workers, ray_address, bar, record)
+            generate_ray(scenario, settings, out, todo, workers, ray_address, bar, record)
         elif workers > 1 and len(todo) > 1:
-            _generate_parallel(scenario, settings, out, todo, min(workers, len(todo)), bar, record)
+            generate_parallel(scenario, settings, out, todo, min(workers, len(todo)), bar, record)
         else:
             for index, start, stop in todo:
                 step = (lambda *_: bar.update(1)) if bar else None
@@ -312,163 +242,6 @@ def generate_dataset(
     if progress and todo:
         print(f"{out}: {episodes} episodes in {time.perf_counter() - t0:.1f} s")
     return out
-
-
-def _simulate_shard(scenario, settings, out: Path, index, start, stop, progress) -> dict:
-    """Simulate one chunk, write its shard atomically, return its manifest entry."""
-    arrays = simulate_chunk(scenario, settings, start, stop, progress=progress)
-    return _write_chunk(out, index, start, stop, arrays)
-
-
-def _write_chunk(out: Path, index, start, stop, arrays: dict[str, np.ndarray]) -> dict:
-    """Write a simulated chunk as shard `index` atomically, return its manifest entry."""
-    digest = write_shard(out / shard_name(index), arrays)
-    return {
-        "file": shard_name(index),
-        "episodes": [start, stop],
-        "windows": int(len(arrays["observations"])),
-        "sha256": digest,
-        "solve_failures": int(arrays["failures"].sum()),
-    }
-
-
-def _generate_ray(scenario, settings, out, todo, workers, address, bar, record) -> None:
-    """Chunks as Ray tasks (`run_tasks`): each returns its chunk's arrays, and this
-    process writes the shard and records it in the manifest as it arrives."""
-    indices = {start: index for index, start, _ in todo}
-
-    def write(task, arrays) -> None:
-        _, _, start, stop = task
-        record(_write_chunk(out, indices[start], start, stop, arrays))
-        if bar:
-            bar.update(settings["steps"])
-
-    run_tasks(
-        simulate_chunk,
-        [(scenario, settings, start, stop) for _, start, stop in todo],
-        on_result=write,
-        workers=workers,
-        ray_address=address,
-        describe=lambda task: f"simulating episodes [{task[2]}, {task[3]})",
-    )
-
-
-def _terminated(*_):
-    raise SystemExit(143)  # unwinds: an unfinished shard's temporary file is removed
-
-
-def _worker_main(scenario, settings, out, x64, tasks, results, parent_pid) -> None:
-    """A worker process: simulate the chunks taken from `tasks` and report on `results`
-    (`("step", None)`, `("done", entry)` or `("error", index, text)`).
-    Ctrl-C is the parent's to handle: the parent terminates the workers."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _terminated)
-    # A spawned process starts with JAX's defaults; use the parent's precision.
-    jax.config.update("jax_enable_x64", x64)
-    out = Path(out)
-
-    def step(*_):
-        if os.getppid() != parent_pid:  # the parent died: stop rather than run on
-            raise SystemExit(1)
-        results.put(("step", None))
-
-    while (task := tasks.get()) is not None:
-        index, start, stop = task
-        try:
-            entry = _simulate_shard(scenario, settings, out, index, start, stop, step)
-        except Exception:
-            results.put(("error", index, traceback.format_exc()))
-            return
-        results.put(("done", entry))
-
-
-def _generate_parallel(scenario, settings, out, todo, workers, bar, record) -> None:
-    """Chunks in `workers` spawned processes; each shard is recorded in the manifest here
-    (by this process only) as soon as its worker reports it written. On any exception,
-    Ctrl-C included, the workers are terminated at once (killed if they do not exit within
-    a second); shards reported by then are recorded, half-written temporaries removed."""
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")  # fork is unsafe once JAX has started its threads
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for task in todo:
-        tasks.put(task)
-    for _ in range(workers):
-        tasks.put(None)
-    spans = {index: (start, stop) for index, start, stop in todo}
-    args = (scenario, settings, str(out), bool(jax.config.jax_enable_x64), tasks, results)
-    procs = [
-        ctx.Process(target=_worker_main, args=(*args, os.getpid()), daemon=True)
-        for _ in range(workers)
-    ]
-
-    def handle(message) -> bool:
-        kind = message[0]
-        if kind == "step":
-            if bar:
-                bar.update(1)
-        elif kind == "done":
-            record(message[1])
-            return True
-        else:
-            _, index, text = message
-            start, stop = spans[index]
-            raise RuntimeError(
-                f"simulating episodes [{start}, {stop}) failed in a worker process:\n{text}"
-            )
-        return False
-
-    finished = 0
-    try:
-        # Workers inherit an ignored SIGINT (kept across exec): a Ctrl-C in the terminal
-        # reaches every process of the group, and only this one should act on it.
-        with sigint_ignored():
-            for p in procs:
-                p.start()
-        while finished < len(todo):
-            try:
-                message = results.get(timeout=0.2)
-            except queue.Empty:
-                dead = [p for p in procs if p.exitcode not in (None, 0)]
-                if dead:
-                    raise RuntimeError(
-                        f"a worker process (pid {dead[0].pid}) died with exit code "
-                        f"{dead[0].exitcode}; finished shards are kept, run again to resume"
-                    ) from None
-                if all(p.exitcode == 0 for p in procs):
-                    try:  # a last report may have been sent just before the exit
-                        message = results.get(timeout=1.0)
-                    except queue.Empty:
-                        raise RuntimeError("worker processes exited with chunks left") from None
-                else:
-                    continue
-            finished += handle(message)
-        for p in procs:
-            p.join(timeout=10)
-    finally:
-        started = [p for p in procs if p.pid is not None]
-        for p in started:
-            if p.is_alive():
-                p.terminate()
-        deadline = time.monotonic() + 1.0
-        for p in started:
-            p.join(timeout=max(0.0, deadline - time.monotonic()))
-            if p.is_alive():
-                p.kill()
-                p.join()
-        if finished < len(todo):
-            # Shards written before the interruption whose report is already here.
-            while True:
-                try:
-                    message = results.get_nowait()
-                except (queue.Empty, OSError, EOFError, ValueError):
-                    break
-                if message[0] == "done" and (out / message[1]["file"]).is_file():
-                    record(message[1])
-            _remove_stale_temporaries(out)
-        for q in (tasks, results):
-            q.cancel_join_thread()
-            q.close()
 
 
 def _progress_bar(total: int, enabled: bool, desc: str):

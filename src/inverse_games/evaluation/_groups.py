@@ -27,8 +27,10 @@ episodes with ego starts spread evenly over the start range (default `Intersecti
   (the two equilibria are far apart, so the rule is not sensitive to noise). Only this
   one agrees with the paper's reading of S1 as the trials in which the ego must yield.
 
-(The paper's S1 and S2 are about equally large, about 129 and 116 to 134 trials judging
-from its rates; with our ground-truth equilibria S2 is the larger group.)
+(The paper's rates fit S1 = 129 and S2 = 580 of its 1500 trials exactly, e.g. 22/129 =
+17.05% and 44/580 = 7.59%: about 18% of its left turns are opponent-first. With our
+ground-truth equilibria the crossing rule puts fewer there and the box rule far more;
+`bench/study_groups.py` reports both.)
 
 A trial's group must be the same for every planner (the planners are compared on the
 same trials), so the study assigns it from the trial's ground-truth (GT) run: who passes
