@@ -82,7 +82,6 @@ def default_chunk(episodes: int) -> int:
     return -(-episodes // n_chunks)
 
 
-# Temporary files of interrupted writes (`atomic_path` names them `.<stem>.tmp-*`).
 def generate_dataset(
     scenario: AbstractScenario,
     out: str | Path,

@@ -66,6 +66,7 @@ def simulate_chunk(scenario, settings, start, stop, progress=None) -> dict[str, 
     }
 
 
+# Temporary files of interrupted writes (`atomic_path` names them `.<stem>.tmp-*`).
 _STALE = (".shard-*.tmp-*", f".{Path(MANIFEST).stem}.tmp-*")
 
 
