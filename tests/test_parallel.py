@@ -137,6 +137,30 @@ def test_describe_names_the_tasks_in_errors():
         collect(fail_on_two, [(2,)], describe=lambda task: f"item {task[0]}")
 
 
+def bound_cpus(seconds: float) -> tuple[int, tuple[int, ...]]:
+    time.sleep(seconds)  # long enough that every worker takes a task
+    return os.getpid(), tuple(sorted(os.sched_getaffinity(0)))
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) > 4,
+    reason="needs CPU affinity, and at most 4 CPUs (one spawned worker per CPU)",
+)
+def test_workers_that_fill_the_machine_get_one_cpu_each():
+    cpus = sorted(os.sched_getaffinity(0))
+    results = {}
+    run_tasks(
+        bound_cpus,
+        [(1.5,)] * (2 * len(cpus)),
+        on_result=lambda task, r: results.setdefault(r[0], r[1]),
+        workers=len(cpus),
+    )
+    bound = list(results.values())
+    assert all(len(b) == 1 and b[0] in cpus for b in bound), bound
+    assert len(set(bound)) == len(bound)  # a CPU of its own per worker
+    assert tuple(sorted(os.sched_getaffinity(0))) == tuple(cpus)  # this process unbound
+
+
 def test_workers_must_be_positive():
     with pytest.raises(ValueError, match="^workers must be >= 1, got 0$"):
         run_tasks(operator.mul, [(1, 2)], on_result=print, workers=0)

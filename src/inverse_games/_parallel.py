@@ -10,7 +10,12 @@ device: Ray gives its tasks no GPU, so compare with a CPU run):
 - `workers=1`, no `ray_address`: in this process.
 - `workers > 1`: that many spawned processes on this machine (fork is unsafe once JAX
   has started its threads). One XLA:CPU process keeps only about 1.4 of 2 cores busy,
-  so two workers on 2 cores pay.
+  so two workers on 2 cores pay. When the workers fill the machine (`workers >= CPUs`)
+  each is bound to a CPU of its own (`pin_to_cpu`): unbound, two processes on 2 cores
+  keep about 4 threads runnable (XLA:CPU sizes its thread pool by the CPUs a process
+  may use), and the contention cost 15-20% of a study chunk's time. Binding changes no
+  result bits (measured: the same dataset bytes; one thread *per operation*, XLA's
+  `--xla_cpu_multi_thread_eigen=false`, was as fast but changed the last bits).
 - `ray_address`: Ray tasks (the `ray` optional extra, `pip install inverse-games[ray]`),
   one CPU each. A Ray already initialised in this process (`ray.init(...)` by the caller)
   is used as it is; otherwise `"local"` starts a Ray on this machine with `workers` CPUs
@@ -35,9 +40,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import reprlib
 import signal
 import threading
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from types import ModuleType
@@ -48,6 +55,23 @@ import jax
 _RAY_MISSING = "Ray is not installed here: pip install 'inverse-games[ray]'"
 # How long the Ray backend blocks in one `ray.wait`: Python handles Ctrl-C between calls.
 _RAY_POLL_S = 0.5
+
+
+def fills_machine(workers: int) -> bool:
+    """Whether `workers` processes keep every CPU this process may use busy (then each
+    worker is bound to one, `pin_to_cpu`)."""
+    return hasattr(os, "sched_getaffinity") and workers >= len(os.sched_getaffinity(0))
+
+
+def pin_to_cpu(slot: int) -> None:
+    """Bind this process to the `slot`-th (modulo their number) of the CPUs it may use.
+    Call it before the process first computes with JAX: XLA:CPU sizes its thread pool
+    by the CPUs it may use when its backend starts, and threads started earlier keep
+    their own binding. A no-op where the OS has no CPU affinity (macOS, Windows)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[slot % len(cpus)]})
 
 
 class TaskError(RuntimeError):
@@ -148,9 +172,15 @@ def sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _init_worker(x64: bool) -> None:
-    # Runs before the worker unpickles any task: the tasks' JAX arrays keep their dtype.
+def _init_worker(x64: bool, slots) -> None:
+    # Runs before the worker unpickles any task: the tasks' JAX arrays keep their dtype,
+    # and the binding holds before XLA starts its threads.
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    if slots is not None:  # a shared counter: each worker takes the next CPU
+        with slots.get_lock():
+            slot = slots.value
+            slots.value += 1
+        pin_to_cpu(slot)
     jax.config.update("jax_enable_x64", x64)
 
 
@@ -158,11 +188,10 @@ def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    ctx = mp.get_context("spawn")
+    slots = ctx.Value("i", 0) if fills_machine(workers) else None
     pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=mp.get_context("spawn"),
-        initializer=_init_worker,
-        initargs=(x64,),
+        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(x64, slots)
     )
     pending = {}
     finished = False
@@ -203,6 +232,12 @@ def _stop_pool(pool) -> None:
         if p.is_alive():
             p.kill()
             p.join()
+    # The pool's manager thread joins its processes too; when it reaps one first, our
+    # join returns with the exit code not yet recorded, and the process still looks
+    # alive for a moment: wait (at most 2 s) until every exit code is known.
+    deadline = time.monotonic() + 2.0
+    while any(p.exitcode is None for p in processes) and time.monotonic() < deadline:
+        time.sleep(0.01)
 
 
 def _ray_call(x64: bool, refs: list) -> Any:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import jax
 
-from .._parallel import run_tasks, sigint_ignored
+from .._parallel import fills_machine, pin_to_cpu, run_tasks, sigint_ignored
 from ._shards import _remove_stale_temporaries, _simulate_shard, _write_chunk, simulate_chunk
 
 
@@ -40,10 +40,13 @@ def _terminated(*_):
     raise SystemExit(143)  # unwinds: an unfinished shard's temporary file is removed
 
 
-def _worker_main(scenario, settings, out, x64, tasks, results, parent_pid) -> None:
+def _worker_main(scenario, settings, out, x64, tasks, results, parent_pid, slot) -> None:
     """A worker process: simulate the chunks taken from `tasks` and report on `results`
-    (`("step", None)`, `("done", entry)` or `("error", index, text)`).
-    Ctrl-C is the parent's to handle: the parent terminates the workers."""
+    (`("step", None)`, `("done", entry)` or `("error", index, text)`). `slot`: the CPU to
+    bind to (`pin_to_cpu`), or `None`. Ctrl-C is the parent's to handle: the parent
+    terminates the workers."""
+    if slot is not None:
+        pin_to_cpu(slot)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _terminated)
     # A spawned process starts with JAX's defaults; use the parent's precision.
@@ -80,9 +83,10 @@ def generate_parallel(scenario, settings, out, todo, workers, bar, record) -> No
         tasks.put(None)
     spans = {index: (start, stop) for index, start, stop in todo}
     args = (scenario, settings, str(out), bool(jax.config.jax_enable_x64), tasks, results)
+    pin = fills_machine(workers)
     procs = [
-        ctx.Process(target=_worker_main, args=(*args, os.getpid()), daemon=True)
-        for _ in range(workers)
+        ctx.Process(target=_worker_main, args=(*args, os.getpid(), i if pin else None), daemon=True)
+        for i in range(workers)
     ]
 
     def handle(message) -> bool:
