@@ -15,7 +15,7 @@ from typing import Any
 import equinox as eqx
 
 from ..inference import ConfigError
-from ..inference._config import build_table, read_config_file
+from ..inference._config import build_table, coerce_value, read_config_file
 from ._table import PLANNERS
 
 
@@ -113,20 +113,10 @@ def study_config_from_dict(data: dict, *, source: str = "config", **overrides) -
 
 
 def _coerce(key: str, default: Any, value: Any, source: str) -> Any:
-    where = f"{source}: [study] {key}"
-    if isinstance(default, tuple):
-        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{where}: must be a list of planner names, got {value!r}")
-        return tuple(value)
-    if isinstance(default, int):
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise ConfigError(f"{where}: must be an integer, got {value!r}")
-        return value
     if key == "branching_time" and isinstance(value, int) and not isinstance(value, bool):
-        return str(value)
-    if not isinstance(value, str):
-        raise ConfigError(f"{where}: must be a string, got {value!r}")
-    return value
+        return str(value)  # a step number, written as a TOML integer
+    items = (str, "planner names")
+    return coerce_value(f"{source}: [study] {key}", default, value, items=items)
 
 
 def load_study_config(path: str | Path | None = None, **overrides) -> StudyConfig:

@@ -148,13 +148,24 @@ def _positive(table: str, name: str, value) -> None:
 _TABLES = {"model": VAEConfig, "train": TrainConfig}
 
 
-def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
-    """Convert a parsed TOML/JSON value to the field's type, or raise naming the key."""
-    default = field.default
-    where = f"[{table}] {field.name}"
+def coerce_value(
+    where: str,
+    default: Any,
+    value: Any,
+    *,
+    items: tuple[type, str] = (int, "integers"),
+    nullable: bool = False,
+) -> Any:
+    """Convert a parsed TOML/JSON `value` to the type of the field's `default`, or raise a
+    `ConfigError` starting with `where` (`"[table] key"`). A tuple field takes a list of
+    `items` (their type and name); `nullable`: `None` is kept (a number otherwise). Shared
+    by every configuration table (`[model]`, `[train]`, `[study]`)."""
+    if nullable and value is None:
+        return None
     if isinstance(default, tuple):
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{where}: must be a list of integers, got {value!r}")
+        kind, name = items
+        if not isinstance(value, list | tuple) or not all(isinstance(v, kind) for v in value):
+            raise ConfigError(f"{where}: must be a list of {name}, got {value!r}")
         return tuple(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
@@ -164,9 +175,7 @@ def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
         if not isinstance(value, int) or isinstance(value, bool):
             raise ConfigError(f"{where}: must be an integer, got {value!r}")
         return value
-    if isinstance(default, float) or (default is None and field.name == "likelihood_noise"):
-        if value is None and default is None:
-            return None
+    if isinstance(default, float) or nullable:
         if not isinstance(value, int | float) or isinstance(value, bool):
             raise ConfigError(f"{where}: must be a number, got {value!r}")
         return float(value)
@@ -175,6 +184,11 @@ def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
             raise ConfigError(f"{where}: must be a string, got {value!r}")
         return value
     return value  # pragma: no cover - every field has one of the types above
+
+
+def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
+    nullable = field.default is None and field.name == "likelihood_noise"
+    return coerce_value(f"[{table}] {field.name}", field.default, value, nullable=nullable)
 
 
 def config_from_dict(data: dict, *, source: str = "config") -> tuple[VAEConfig, TrainConfig]:
