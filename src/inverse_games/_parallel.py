@@ -11,7 +11,7 @@ device: Ray gives its tasks no GPU, so compare with a CPU run):
 - `workers > 1`: that many spawned processes on this machine (fork is unsafe once JAX
   has started its threads). One XLA:CPU process keeps only about 1.4 of 2 cores busy,
   so two workers on 2 cores pay. When the workers fill the machine (`workers >= CPUs`)
-  each is bound to a CPU of its own (`pin_to_cpu`): unbound, two processes on 2 cores
+  each is bound to a CPU of its own (`bound_children`): unbound, two processes on 2 cores
   keep about 4 threads runnable (XLA:CPU sizes its thread pool by the CPUs a process
   may use), and the contention cost 15-20% of a study chunk's time. Binding changes no
   result bits (measured: the same dataset bytes; one thread *per operation*, XLA's
@@ -59,19 +59,29 @@ _RAY_POLL_S = 0.5
 
 def fills_machine(workers: int) -> bool:
     """Whether `workers` processes keep every CPU this process may use busy (then each
-    worker is bound to one, `pin_to_cpu`)."""
+    worker is bound to one, `bound_children`)."""
     return hasattr(os, "sched_getaffinity") and workers >= len(os.sched_getaffinity(0))
 
 
-def pin_to_cpu(slot: int) -> None:
-    """Bind this process to the `slot`-th (modulo their number) of the CPUs it may use.
-    Call it before the process first computes with JAX: XLA:CPU sizes its thread pool
-    by the CPUs it may use when its backend starts, and threads started earlier keep
-    their own binding. A no-op where the OS has no CPU affinity (macOS, Windows)."""
-    if not hasattr(os, "sched_setaffinity"):
+@contextlib.contextmanager
+def bound_children(slot: int | None) -> Iterator[None]:
+    """Processes started inside are bound to the `slot`-th (modulo their number) of the
+    CPUs this process may use (`None`: unbound). Why this way: a child inherits the CPU
+    mask of the thread that starts it, so every thread it ever has is bound, the ones
+    XLA:CPU starts as soon as the package is imported (its thread pool, sized by the
+    CPUs it may use) included; binding inside the child would come too late for them.
+    The calling thread's own mask is restored on exit. A no-op where the OS has no CPU
+    affinity (macOS, Windows)."""
+    if slot is None or not hasattr(os, "sched_setaffinity"):
+        yield
         return
-    cpus = sorted(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    cpus = sorted(before)
     os.sched_setaffinity(0, {cpus[slot % len(cpus)]})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
 
 
 class TaskError(RuntimeError):
@@ -172,15 +182,9 @@ def sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _init_worker(x64: bool, slots) -> None:
-    # Runs before the worker unpickles any task: the tasks' JAX arrays keep their dtype,
-    # and the binding holds before XLA starts its threads.
+def _init_worker(x64: bool) -> None:
+    # Runs before the worker unpickles any task: the tasks' JAX arrays keep their dtype.
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    if slots is not None:  # a shared counter: each worker takes the next CPU
-        with slots.get_lock():
-            slot = slots.value
-            slots.value += 1
-        pin_to_cpu(slot)
     jax.config.update("jax_enable_x64", x64)
 
 
@@ -188,19 +192,22 @@ def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    ctx = mp.get_context("spawn")
-    slots = ctx.Value("i", 0) if fills_machine(workers) else None
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(x64, slots)
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(x64,),
     )
+    pin = fills_machine(workers)
     pending = {}
     finished = False
     try:
-        # The pool starts its processes as tasks are submitted (one per task until
-        # `workers` run).
+        # The pool starts its processes as tasks are submitted, in this thread (one per
+        # task until `workers` run): the i-th is bound to CPU i when they fill the machine.
         with sigint_ignored():
             for i, task in enumerate(tasks):
-                pending[pool.submit(fn, *task)] = i
+                with bound_children(i if pin and i < workers else None):
+                    pending[pool.submit(fn, *task)] = i
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in sorted(done, key=pending.get):

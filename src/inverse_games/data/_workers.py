@@ -11,7 +11,7 @@ from pathlib import Path
 
 import jax
 
-from .._parallel import fills_machine, pin_to_cpu, run_tasks, sigint_ignored
+from .._parallel import bound_children, fills_machine, run_tasks, sigint_ignored
 from ._shards import _remove_stale_temporaries, _simulate_shard, _write_chunk, simulate_chunk
 
 
@@ -40,13 +40,10 @@ def _terminated(*_):
     raise SystemExit(143)  # unwinds: an unfinished shard's temporary file is removed
 
 
-def _worker_main(scenario, settings, out, x64, tasks, results, parent_pid, slot) -> None:
+def _worker_main(scenario, settings, out, x64, tasks, results, parent_pid) -> None:
     """A worker process: simulate the chunks taken from `tasks` and report on `results`
-    (`("step", None)`, `("done", entry)` or `("error", index, text)`). `slot`: the CPU to
-    bind to (`pin_to_cpu`), or `None`. Ctrl-C is the parent's to handle: the parent
-    terminates the workers."""
-    if slot is not None:
-        pin_to_cpu(slot)
+    (`("step", None)`, `("done", entry)` or `("error", index, text)`).
+    Ctrl-C is the parent's to handle: the parent terminates the workers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _terminated)
     # A spawned process starts with JAX's defaults; use the parent's precision.
@@ -108,10 +105,12 @@ def generate_parallel(scenario, settings, out, todo, workers, bar, record) -> No
     finished = 0
     try:
         # Workers inherit an ignored SIGINT (kept across exec): a Ctrl-C in the terminal
-        # reaches every process of the group, and only this one should act on it.
+        # reaches every process of the group, and only this one should act on it. Workers
+        # that fill the machine get a CPU each (`bound_children`).
         with sigint_ignored():
-            for p in procs:
-                p.start()
+            for i, p in enumerate(procs):
+                with bound_children(i if pin else None):
+                    p.start()
         while finished < len(todo):
             try:
                 message = results.get(timeout=0.2)
