@@ -13,9 +13,10 @@ device: Ray gives its tasks no GPU, so compare with a CPU run):
   so two workers on 2 cores pay. When the workers fill the machine (`workers >= CPUs`)
   each is bound to a CPU of its own (`bound_children`): unbound, two processes on 2 cores
   keep about 4 threads runnable (XLA:CPU sizes its thread pool by the CPUs a process
-  may use), and the contention cost 15-20% of a study chunk's time. Binding changes no
-  result bits (measured: the same dataset bytes; one thread *per operation*, XLA's
-  `--xla_cpu_multi_thread_eigen=false`, was as fast but changed the last bits).
+  may use). Measured on 2 cores: one R-MLE study chunk 100 s unbound, 69 s bound; the
+  1500-trial study 79.5 -> 75.0 min. Binding changed no bytes of the datasets tested
+  (one thread *per operation*, XLA's `--xla_cpu_multi_thread_eigen=false`, was as fast
+  but changed the last bits).
 - `ray_address`: Ray tasks (the `ray` optional extra, `pip install inverse-games[ray]`),
   one CPU each. A Ray already initialised in this process (`ray.init(...)` by the caller)
   is used as it is; otherwise `"local"` starts a Ray on this machine with `workers` CPUs

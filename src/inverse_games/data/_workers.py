@@ -80,11 +80,11 @@ def generate_parallel(scenario, settings, out, todo, workers, bar, record) -> No
         tasks.put(None)
     spans = {index: (start, stop) for index, start, stop in todo}
     args = (scenario, settings, str(out), bool(jax.config.jax_enable_x64), tasks, results)
-    pin = fills_machine(workers)
     procs = [
-        ctx.Process(target=_worker_main, args=(*args, os.getpid(), i if pin else None), daemon=True)
-        for i in range(workers)
+        ctx.Process(target=_worker_main, args=(*args, os.getpid()), daemon=True)
+        for _ in range(workers)
     ]
+    pin = fills_machine(workers)
 
     def handle(message) -> bool:
         kind = message[0]
