@@ -10,9 +10,10 @@
 """
 
 from ..scenarios import flat_params  # re-exported: where planners' users met it first
-from ._belief import BMAP, BeliefCarry, BeliefModel, BeliefSettings, BPinE, StaticPrior
+from ._belief import BeliefCarry, BeliefModel, BeliefSettings, BPinE
 from ._kmeans import Clusters, kmeans
 from ._mle import MaximumLikelihood, MLECarry, MLEConfig, window_loss
+from ._point import BMAP, StaticPrior
 from ._solver import PLAN_SOLVER
 
 __all__ = [
