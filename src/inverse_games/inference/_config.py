@@ -153,7 +153,7 @@ def coerce_value(
     default: Any,
     value: Any,
     *,
-    items: tuple[type, str] = (int, "integers"),
+    items: tuple[type, str] = (object, "values"),
     nullable: bool = False,
 ) -> Any:
     """Convert a parsed TOML/JSON `value` to the type of the field's `default`, or raise a
@@ -188,7 +188,8 @@ def coerce_value(
 
 def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
     nullable = field.default is None and field.name == "likelihood_noise"
-    return coerce_value(f"[{table}] {field.name}", field.default, value, nullable=nullable)
+    where = f"[{table}] {field.name}"
+    return coerce_value(where, field.default, value, items=(int, "integers"), nullable=nullable)
 
 
 def config_from_dict(data: dict, *, source: str = "config") -> tuple[VAEConfig, TrainConfig]:
