@@ -287,7 +287,9 @@ def test_bmap_reads_the_window_ending_at_the_present_state():
     opp = np.asarray(batch.states[:, T:STEPS, 2])
     offset = est - opp
     assert np.ptp(opp, axis=1).min() > 1e-2  # the opponent does move
-    np.testing.assert_allclose(offset, offset[:, :1] + 0 * offset, atol=1e-12)
+    # Samples are drawn in single precision (`sampling_dtype`): equal to 1e-6, far below
+    # the opponent's 1e-2 motion per step that a window off by one row would show.
+    np.testing.assert_allclose(offset, offset[:, :1] + 0 * offset, atol=1e-6)
     np.testing.assert_allclose(offset, 0.5, atol=0.02)
 
 
@@ -296,8 +298,9 @@ def test_bpine_with_one_point_mass_plays_like_bmap_and_the_ordinary_game():
     # min_weight): the contingency game is the ordinary game with g*.
     g = -0.3
     point = blobs(post=(g, g), prior=(g, g), std=0.0)
-    bpine = simulate_toy(BPinE(TOY, point, SETTINGS))
-    bmap = simulate_toy(BMAP(TOY, point, SETTINGS))
+    exact = BeliefSettings(samples=200, hypotheses=2, sampling_dtype="model")  # g in float64
+    bpine = simulate_toy(BPinE(TOY, point, exact))
+    bmap = simulate_toy(BMAP(TOY, point, exact))
     np.testing.assert_allclose(bpine.beliefs.hypotheses, g, atol=1e-15)
     np.testing.assert_allclose(bmap.beliefs.hypotheses, g, atol=1e-15)
     np.testing.assert_allclose(bpine.controls[:, :, 0], bmap.controls[:, :, 0], atol=1e-8)
@@ -430,3 +433,34 @@ def test_every_planner_runs_an_intersection_episode(intersection, name):
         # early in an episode, can stop the descent at once: step < tolerance).
         moved = np.abs(hyps[:, kept] - hyps[:, kept - 1]).max(axis=(1, 2)) > 1e-6
         assert moved.all() if name in ("B-PinE", "B-MAP") else moved.any()
+
+
+def test_hedge_memory_lets_a_shrinking_hypothesis_fade_geometrically():
+    """At step T the belief switches from the prior's blobs (light share 0.4) to the
+    posterior's (light share 0.3). With `hedge_memory = m` the light hypothesis keeps its
+    prior goal while its share is below `m` times its last (renormalised) weight: the
+    weights follow that recursion exactly, then the posterior's share takes over."""
+    m = 0.9
+    batch = simulate_toy(BPinE(TOY, blobs(), SETTINGS, hedge_memory=m))
+    plain = simulate_toy(BPinE(TOY, blobs(), SETTINGS))
+    hyps, weights = np.asarray(batch.beliefs.hypotheses[..., 0]), np.asarray(batch.beliefs.weights)
+    ref_h, ref_w = np.asarray(plain.beliefs.hypotheses[..., 0]), np.asarray(plain.beliefs.weights)
+    # A steady belief (the prior phase): no change.
+    np.testing.assert_array_equal(hyps[:, :T], ref_h[:, :T])
+    np.testing.assert_array_equal(weights[:, :T], ref_w[:, :T])
+    expected, last, held_steps = [], 0.4, 0
+    for _ in range(T, STEPS):
+        if 0.3 < m * last:
+            w = np.array([m * last, 0.7]) / (m * last + 0.7)
+            held_steps += 1
+        else:
+            w = np.array([0.3, 0.7])
+        expected.append(w)
+        last = w[0]
+    assert held_steps == 2  # 0.36 -> 0.340, then 0.306 -> 0.304, then 0.274 < 0.3
+    np.testing.assert_allclose(weights[:, T:], np.broadcast_to(expected, (3, STEPS - T, 2)))
+    # While held, the light hypothesis is the last prior-phase one; then the posterior's.
+    np.testing.assert_array_equal(hyps[:, T : T + 2, 0], np.repeat(ref_h[:, T - 1 : T, 0], 2, 1))
+    np.testing.assert_array_equal(hyps[:, T + 2 :, 0], ref_h[:, T + 2 :, 0])
+    with pytest.raises(ValueError, match="hedge_memory must be in"):
+        BPinE(TOY, blobs(), hedge_memory=1.0)

@@ -50,3 +50,24 @@ def test_degenerate_inputs():
 
     with pytest.raises(ValueError, match="n >= k"):
         kmeans(jnp.ones((1, 2)), 2, key=jax.random.PRNGKey(0))
+
+
+def test_warm_start_from_the_optimum_stays_there_and_bad_shapes_are_named():
+    """The previous step's centres as the only seeding (`restarts=0`): from the optimal
+    partition's means Lloyd's iteration is at its fixed point at once; from the blobs
+    swapped and slightly off it finds the same partition."""
+    rng = np.random.default_rng(3)
+    a = rng.normal([0.45, -0.15], 0.02, size=(600, 2))
+    b = rng.normal([-0.15, -0.45], 0.02, size=(400, 2))
+    points = jnp.asarray(np.concatenate([a, b]))
+    means = np.stack([a.mean(0), b.mean(0)])
+    for initial in (means, means[::-1] + 0.05):
+        out = kmeans(points, 2, key=jax.random.PRNGKey(0), restarts=0, initial=initial)
+        np.testing.assert_allclose(out.centres, means, atol=1e-12)
+        np.testing.assert_allclose(out.weights, [0.6, 0.4])
+    import pytest
+
+    with pytest.raises(ValueError, match=r"initial centres have shape \(3, 2\)"):
+        kmeans(points, 2, key=jax.random.PRNGKey(0), initial=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="restarts >= 1"):
+        kmeans(points, 2, key=jax.random.PRNGKey(0), restarts=0)

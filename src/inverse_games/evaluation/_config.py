@@ -35,6 +35,8 @@ class StudyConfig(eqx.Module):
             belief planners (1000 and 2).
         branching_time: B-PinE's branching time: "horizon" (the authors'), "divergence"
             or an integer step.
+        hedge_memory: B-PinE's `hedge_memory` (0, the paper's planner: cluster shares
+            as they are; see `inverse_games.planning.BPinE`).
         mle_steps: gradient steps per simulation step of R-MLE and BP-MLE (10).
         steps: simulation steps per trial (0: the scenario's `episode_steps`, 76).
     """
@@ -46,6 +48,7 @@ class StudyConfig(eqx.Module):
     samples: int = 1000
     hypotheses: int = 2
     branching_time: str = "horizon"
+    hedge_memory: float = 0.0
     mle_steps: int = 10
     steps: int = 0
 
@@ -71,6 +74,9 @@ class StudyConfig(eqx.Module):
             raise ConfigError(
                 f"[study] samples: must be >= hypotheses ({self.hypotheses}), got {self.samples}"
             )
+        m = self.hedge_memory
+        if isinstance(m, bool) or not isinstance(m, int | float) or not 0 <= m < 1:
+            raise ConfigError(f"[study] hedge_memory: must be a number in [0, 1), got {m!r}")
         tb = self.branching_time
         decimal = isinstance(tb, str) and tb.isascii() and tb.isdecimal()
         if tb not in ("horizon", "divergence") and not decimal:

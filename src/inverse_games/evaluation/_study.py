@@ -61,7 +61,13 @@ def make_planners(
     settings = BeliefSettings(samples=config.samples, hypotheses=config.hypotheses)
     build = {
         "GT": lambda: None,
-        "B-PinE": lambda: BPinE(scenario, model, settings, branching_time=config.branching),
+        "B-PinE": lambda: BPinE(
+            scenario,
+            model,
+            settings,
+            branching_time=config.branching,
+            hedge_memory=float(config.hedge_memory),
+        ),
         "B-MAP": lambda: BMAP(scenario, model, settings),
         "R-MLE": lambda: MaximumLikelihood.uniform(scenario, steps=config.mle_steps),
         "BP-MLE": lambda: MaximumLikelihood.from_prior(scenario, model, steps=config.mle_steps),

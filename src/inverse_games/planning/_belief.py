@@ -54,14 +54,24 @@ class BeliefSettings(eqx.Module):
     Attributes:
         samples: posterior samples per step (1000 in the paper).
         hypotheses: k-means clusters `K` (2 in the paper).
-        kmeans_iterations, kmeans_restarts: Lloyd iterations and k-means++ restarts.
+        kmeans_iterations: at most this many Lloyd updates per seeding (it stops
+            earlier once no label changes).
+        kmeans_restarts: k-means++ seedings per step. The previous step's hypotheses
+            are one more seeding (a warm start: the belief moves little from step to
+            step), so two suffice; the best of the runs is kept.
+        sampling_dtype: `"float32"` (default) draws and clusters the samples in single
+            precision, whatever the model's; `"model"` in the model's own. Why: the
+            samples only make cluster means (their sampling noise is about 1e-2 of the
+            goal box), and single precision halves the per-step cost of decoding 1000
+            samples and clustering them, the larger part of a belief planner's step.
         solver: options of the game solves (`PLAN_SOLVER`).
     """
 
     samples: int = eqx.field(default=1000, static=True)
     hypotheses: int = eqx.field(default=2, static=True)
     kmeans_iterations: int = eqx.field(default=30, static=True)
-    kmeans_restarts: int = eqx.field(default=4, static=True)
+    kmeans_restarts: int = eqx.field(default=2, static=True)
+    sampling_dtype: Literal["float32", "model"] = eqx.field(default="float32", static=True)
     solver: SemismoothNewton = PLAN_SOLVER
 
     def __check_init__(self):
@@ -74,6 +84,11 @@ class BeliefSettings(eqx.Module):
             )
         if self.kmeans_iterations < 1 or self.kmeans_restarts < 1:
             raise ValueError("belief planner: kmeans_iterations and kmeans_restarts must be >= 1")
+        if self.sampling_dtype not in ("float32", "model"):
+            raise ValueError(
+                "belief planner: sampling_dtype must be 'float32' or 'model', got "
+                f"{self.sampling_dtype!r}"
+            )
 
 
 def _observation(scenario, history, dtype):
@@ -90,7 +105,12 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
     hypotheses (the permutation closest to them) so that warm starts stay with their
     branch."""
     dtype = previous.dtype
-    obs, has = _observation(scenario, history, model_dtype(model))
+    if settings.sampling_dtype == "float32":
+        model = jax.tree_util.tree_map(
+            lambda a: a.astype(jnp.float32) if eqx.is_inexact_array(a) else a, model
+        )
+    sample_dtype = model_dtype(model)
+    obs, has = _observation(scenario, history, sample_dtype)
 
     def posterior(y, key):
         return model.sample_posterior(y, settings.samples, key=jax.random.split(key)[0])
@@ -103,19 +123,21 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
     # posterior and the prior samples would double the sampling cost.
     samples = jax.lax.cond(has, jax.vmap(posterior), jax.vmap(prior), obs, keys)
 
-    def one(points, key):
+    def one(points, key, warm):
         k = jax.random.split(key, 3)
-        points = points.astype(dtype)
         c = kmeans(
             points,
             settings.hypotheses,
             key=k[2],
             iterations=settings.kmeans_iterations,
             restarts=settings.kmeans_restarts,
+            initial=warm.astype(points.dtype),
         )
-        return c.centres, c.weights
+        # Shares counted in the planner's precision (exact fractions of the samples).
+        weights = jnp.bincount(c.labels, length=settings.hypotheses).astype(dtype)
+        return c.centres.astype(dtype), weights / points.shape[0]
 
-    centres, weights = jax.vmap(one)(samples, keys)
+    centres, weights = jax.vmap(one)(samples, keys, previous)
     return _align(centres, weights, previous)
 
 
@@ -139,12 +161,14 @@ def _align(centres, weights, previous):
 
 class BeliefCarry(eqx.Module):
     """Carry of the belief planners: the episodes' flat known parameters `(E, P)`, the
-    warm start `(E, n_z)`, the last hypotheses `(E, K, d)`, branching times `(E,)` and
-    the episodes' sampling keys `(E, ...)` (common random numbers)."""
+    warm start `(E, n_z)`, the last hypotheses `(E, K, d)` and their weights `(E, K)`
+    (before the `min_weight` floor; zeros before the first step), branching times `(E,)`
+    and the episodes' sampling keys `(E, ...)` (common random numbers)."""
 
     known: Float[Array, "E P"]
     warm: Float[Array, "E n_z"]
     hypotheses: Float[Array, "E K d"]
+    weights: Float[Array, "E K"]
     branching: Int[Array, " E"]
     keys: Array
 
@@ -179,6 +203,14 @@ class BPinE(AbstractPlanner):
             0 keeps every cluster (the paper's setting).
         min_weight: hypothesis weights are floored at this and renormalised: a branch
             of nearly zero weight has a nearly zero cost Hessian after branching.
+        hedge_memory: `m` in `[0, 1)`. A hypothesis whose new cluster share is below `m`
+            times its last weight keeps its last goal with that decayed weight (then
+            renormalised), so a hedge fades over a few steps instead of vanishing in
+            one. Why: in the intersection's "opponent first" trials the ego and the
+            opponent play chicken; B-PinE slows while it hedges, and when a small
+            cluster empties at once it accelerates just as the opponent goes, which is
+            worse than never hedging. 0 (default, the paper's planner) uses the shares
+            as they are.
     """
 
     scenario: AbstractScenario
@@ -190,6 +222,7 @@ class BPinE(AbstractPlanner):
     divergence_distance: float = 0.05
     prune_weight: float = 0.02
     min_weight: float = 0.01
+    hedge_memory: float = 0.0
 
     def __check_init__(self):
         T = self.scenario.horizon
@@ -209,6 +242,8 @@ class BPinE(AbstractPlanner):
             raise ValueError(f"BPinE: min_weight must be in [0, 1/K), got {self.min_weight}")
         if not 0 <= self.prune_weight < 1 / self.settings.hypotheses:
             raise ValueError(f"BPinE: prune_weight must be in [0, 1/K), got {self.prune_weight}")
+        if not 0 <= self.hedge_memory < 1:
+            raise ValueError(f"BPinE: hedge_memory must be in [0, 1), got {self.hedge_memory}")
 
     @property
     def shared_plan(self) -> bool:
@@ -243,6 +278,7 @@ class BPinE(AbstractPlanner):
             known=known,
             warm=jnp.zeros((n_ep, n_z), dtype),
             hypotheses=hyps,
+            weights=jnp.zeros(hyps.shape[:2], dtype),
             branching=jnp.full((n_ep,), self._tb0(), jnp.int32),
             keys=key,  # one key per episode (the simulator's `planner_keys`)
         )
@@ -270,7 +306,9 @@ class BPinE(AbstractPlanner):
         hyps, weights = _cluster(
             self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys
         )
-        hyps, weights, cparams = _game_inputs(self, carry.known, hyps, weights)
+        hyps, weights, cparams = _game_inputs(
+            self, carry.known, hyps, weights, carry.hypotheses, carry.weights
+        )
         cgame = self.contingency
         x = _initial_states(cgame, history.current, carry.branching)
         sol = solve_games(
@@ -308,10 +346,21 @@ def _initial_states(cgame: ContingencyGame, states, branching):
     return jax.vmap(cgame.initial_state)(states, branching)
 
 
+def held(hypotheses, weights, last_hypotheses, last_weights, memory):
+    """`BPinE.hedge_memory`: where a share `weights` `(E, K)` is below `memory` times
+    `last_weights`, the last hypothesis with the decayed weight; renormalised."""
+    decayed = memory * last_weights
+    keep = weights < decayed
+    hyps = jnp.where(keep[..., None], last_hypotheses, hypotheses)
+    w = jnp.where(keep, decayed, weights)
+    return hyps, w / jnp.sum(w, axis=-1, keepdims=True)
+
+
 @eqx.filter_jit
-def _game_inputs(planner, known, hyps, weights):
-    """Pruned hypotheses and weights, and the contingency game's parameters (jitted: the
-    nested vmap of `with_hidden` op by op would cost every planning step)."""
+def _game_inputs(planner, known, hyps, weights, last_hyps, last_weights):
+    """Held, pruned hypotheses and weights, and the contingency game's parameters
+    (jitted: the nested vmap of `with_hidden` op by op would cost every planning step)."""
+    hyps, weights = held(hyps, weights, last_hyps, last_weights, planner.hedge_memory)
     hyps, weights = planner.pruned(hyps, weights)
     return hyps, weights, planner._params(known, hyps, weights)
 
@@ -340,6 +389,11 @@ def _bpine_outputs(planner: BPinE, sol, carry, hyps, weights):
         iterations=sol.iterations,
     )
     carry = BeliefCarry(
-        known=carry.known, warm=warm, hypotheses=hyps, branching=branching, keys=carry.keys
+        known=carry.known,
+        warm=warm,
+        hypotheses=hyps,
+        weights=weights,
+        branching=branching,
+        keys=carry.keys,
     )
     return plan, carry

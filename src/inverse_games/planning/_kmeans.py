@@ -56,21 +56,43 @@ def _plus_plus(points, k, key):
     return centres
 
 
-def _lloyd(points, centres, iterations):
-    def assign(centres):
-        d2 = jnp.sum((points[:, None, :] - centres[None, :, :]) ** 2, axis=-1)
-        return jnp.argmin(d2, axis=1), jnp.min(d2, axis=1)
+def _assign(points, sq, centres):
+    """Labels `(n,)` and squared distances `(n,)` to the nearest centre. Why this form:
+    `argmin_k |p - c_k|^2 = argmin_k (|c_k|^2 - 2 p . c_k)` is one `(n, d) x (d, k)`
+    product, a third of the work of forming every difference `p - c_k`."""
+    scores = jnp.sum(centres**2, axis=-1) - 2.0 * points @ centres.T  # (n, k)
+    labels = jnp.argmin(scores, axis=1)
+    return labels, jnp.maximum(sq + jnp.min(scores, axis=1), 0.0)
 
-    def body(_, centres):
-        labels, _ = assign(centres)
-        one_hot = jax.nn.one_hot(labels, centres.shape[0], dtype=points.dtype)
+
+def _lloyd(points, centres, iterations):
+    """Lloyd's iteration from `centres` until no label changes (then the centres are a
+    fixed point) or `iterations` updates."""
+    sq = jnp.sum(points**2, axis=1)
+    k = centres.shape[0]
+
+    def update(centres, labels):
+        one_hot = jax.nn.one_hot(labels, k, dtype=points.dtype)
         counts = one_hot.sum(axis=0)
         sums = one_hot.T @ points
         # An empty cluster keeps its centre.
         return jnp.where(counts[:, None] > 0, sums / jnp.maximum(counts, 1)[:, None], centres)
 
-    centres = jax.lax.fori_loop(0, iterations, body, centres)
-    labels, d2 = assign(centres)
+    def cond(carry):
+        i, _, _, changed = carry
+        return (i < iterations) & changed
+
+    def body(carry):
+        i, centres, labels, _ = carry
+        centres = update(centres, labels)
+        new, _ = _assign(points, sq, centres)
+        return i + 1, centres, new, jnp.any(new != labels)
+
+    labels, _ = _assign(points, sq, centres)
+    _, centres, labels, _ = jax.lax.while_loop(
+        cond, body, (jnp.asarray(0), centres, labels, jnp.asarray(True))
+    )
+    _, d2 = _assign(points, sq, centres)
     return centres, labels, jnp.sum(d2)
 
 
@@ -81,18 +103,34 @@ def kmeans(
     key: PRNGKeyArray,
     iterations: int = 30,
     restarts: int = 4,
+    initial: Float[Array, "k d"] | None = None,
 ) -> Clusters:
-    """Cluster `points` `(n, d)` into `k` groups (Lloyd's algorithm, `iterations` steps
-    from each of `restarts` k-means++ seedings; the run of least inertia is kept).
+    """Cluster `points` `(n, d)` into `k` groups: Lloyd's algorithm (at most `iterations`
+    updates, stopping early once no label changes) from each of `restarts` k-means++
+    seedings and, if given, from the centres `initial` `(k, d)` (a warm start: the
+    previous step's clusters); the run of least inertia is kept.
     Jittable (`k`, `iterations`, `restarts` static); clusters come sorted by weight,
     heaviest first, ties broken by index."""
     points = jnp.asarray(points)
     if points.ndim != 2 or points.shape[0] < k or k < 1:
         raise ValueError(f"kmeans: need (n, d) points with n >= k >= 1, got {points.shape}, k={k}")
-    keys = jax.random.split(key, restarts)
-    centres, labels, inertia = jax.vmap(
-        lambda kk: _lloyd(points, _plus_plus(points, k, kk), iterations)
-    )(keys)
+    if restarts < 0 or (restarts == 0 and initial is None):
+        raise ValueError(f"kmeans: need restarts >= 1 (or initial centres), got {restarts}")
+    seeds = []
+    if restarts > 0:
+        keys = jax.random.split(key, restarts)
+        seeds.append(jax.vmap(lambda kk: _plus_plus(points, k, kk))(keys))
+    if initial is not None:
+        initial = jnp.asarray(initial, points.dtype)
+        if initial.shape != (k, points.shape[1]):
+            raise ValueError(
+                f"kmeans: initial centres have shape {initial.shape}, expected "
+                f"({k}, {points.shape[1]})"
+            )
+        seeds.append(initial[None])
+    centres, labels, inertia = jax.vmap(lambda c: _lloyd(points, c, iterations))(
+        jnp.concatenate(seeds)
+    )
     best = jnp.argmin(inertia)
     centres, labels, inertia = centres[best], labels[best], inertia[best]
     weights = jnp.bincount(labels, length=k).astype(points.dtype) / points.shape[0]

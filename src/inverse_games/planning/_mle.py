@@ -189,6 +189,35 @@ def _gradient_step(scenario, solver, rates, known, first, seen, state: _Descent)
     )
 
 
+def _bucket(active: int, n_ep: int) -> int:
+    """The batch a gradient step runs on: all `n_ep` episodes, or the smallest of
+    `n_ep // 2`, `n_ep // 4` that holds the `active` ones. Why: late in a simulation
+    step's descent most episodes have stopped, but a batched step still solves and
+    differentiates every member; two smaller sizes bound the extra compilations."""
+    for size in (n_ep // 4, n_ep // 2):
+        if 8 <= size and active <= size:
+            return size
+    return n_ep
+
+
+@eqx.filter_jit
+def _compact_step(scenario, solver, rates, known, first, seen, state: _Descent, size: int):
+    """`_gradient_step` on the `size` episodes listed first by `active` (every active
+    one, padded with stopped ones whose results are unchanged), scattered back."""
+    idx = jnp.argsort(~state.active, stable=True)[:size]
+    take = lambda a: a[idx]  # noqa: E731
+    sub = _gradient_step(
+        scenario,
+        solver,
+        rates,
+        known[idx],
+        first[idx],
+        seen[idx],
+        jax.tree_util.tree_map(take, state),
+    )
+    return jax.tree_util.tree_map(lambda full, part: full.at[idx].set(part), state, sub)
+
+
 @eqx.filter_jit
 def _shift_window(scenario, known, estimate, warm):
     """The window warm starts advanced by one step (the next window starts one later)."""
@@ -332,11 +361,18 @@ class MaximumLikelihood(AbstractPlanner):
             jnp.asarray(v, first.dtype) for v in (cfg.learning_rate, cfg.clip, cfg.tolerance)
         )
         for _ in range(cfg.steps):
-            state = _gradient_step(
-                self.scenario, cfg.solver, rates, carry.known, first, seen, state
-            )
-            if not bool(jnp.any(state.active)):
+            active = int(jnp.sum(state.active))
+            if active == 0:
                 break
+            size = _bucket(active, n_ep)
+            if size == n_ep:
+                state = _gradient_step(
+                    self.scenario, cfg.solver, rates, carry.known, first, seen, state
+                )
+            else:
+                state = _compact_step(
+                    self.scenario, cfg.solver, rates, carry.known, first, seen, state, size
+                )
         new = eqx.tree_at(
             lambda c: (c.estimate, c.window_warm, c.gradient_steps, c.window_failures, c.loss),
             carry,
