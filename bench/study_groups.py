@@ -11,8 +11,12 @@ writes bench/results/study_groups.json with
 - crossing_margin_s: for left turns, how long before the opponent the ego passes the
   paths' crossing point in GT (seconds; negative: the opponent first), as percentiles;
 - variants: `{name: {"trials", "collisions", "rate", "ci", "ego_failure_rate"}}` for
-  B-PinE variants (branching time "divergence"; prune_weight 0) replayed on the S1
-  trials (crossing rule), next to the study's own B-PinE on the same trials.
+  B-PinE variants (branching time "divergence"; hedge_memory 0.9; both) replayed on the
+  S1 trials (crossing rule) in one batch, next to the study's own B-PinE settings on the
+  same trials (one batch: its arithmetic, hence a chaotic S1 outcome, can differ from
+  the study's chunks).
+
+Minimum distances and groups are `evaluation.trial_metrics`'.
 
 Usage: python bench/study_groups.py [--study DIR] [--no-variants]
 """
@@ -34,12 +38,14 @@ from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import episode_keys  # noqa: E402
 from inverse_games.evaluation import (  # noqa: E402
     StudyConfig,
+    adapter_for,
     intersection_groups,
     path_crossing_times,
     read_trials_csv,
     study_config_from_dict,
     summarise,
     trial_inputs,
+    trial_metrics,
     turns_left,
 )
 from inverse_games.evaluation._stats import wilson_interval  # noqa: E402
@@ -54,27 +60,38 @@ def _cat(parts):
     return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
 
 
-def gt_runs(scenario, config: StudyConfig):
-    """States `(N, S + 1, nx)` and params of every trial's GT run, chunk by chunk as the
-    study ran them."""
+def gt_runs(scenario, config: StudyConfig) -> dict:
+    """Every trial's GT run re-simulated chunk by chunk as the study ran them, measured:
+    `min_distance`, `group` (the study's crossing rule) and `box` groups `(N,)`, and
+    `margin` `(N,)`: how long before the opponent the ego passes the paths' crossing
+    point (steps; `inf` where a path does not cross)."""
     steps = config.steps or scenario.episode_steps
-    states, params = [], []
+    adapter = adapter_for(scenario)
+    parts = []
     for start in range(0, config.trials, config.chunk):
         x0, p = trial_inputs(scenario, config.seed, start, start + config.chunk)
         keys = episode_keys(config.seed + 1, start, start + config.chunk)
         batch = simulate(scenario, x0, p, steps=steps, key=keys[0], planner_keys=keys)
         n = min(config.chunk, config.trials - start)
-        states.append(np.asarray(batch.states)[:n])
-        params.append(jax.tree_util.tree_map(lambda a, n=n: a[:n], p))
-    return np.concatenate(states), _cat(params)
-
-
-class _Batch:  # what intersection_groups reads
-    def __init__(self, states, params):
-        self.states, self.params = states, params
+        batch = jax.tree_util.tree_map(lambda a, n=n: a[:n], batch)
+        m = trial_metrics(scenario, batch)
+        ego_xy, opp_xy = (np.asarray(a) for a in adapter.positions(np.asarray(batch.states)))
+        ego_t, opp_t = path_crossing_times(ego_xy, opp_xy)
+        parts.append(
+            {
+                "min_distance": m.min_distance,
+                "group": np.asarray(m.group),
+                "box": intersection_groups(scenario, batch, rule="box"),
+                "margin": opp_t - ego_t,
+                "left": np.asarray(turns_left(scenario, batch.params)),
+            }
+        )
+    return {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
 
 
 def variant_rates(scenario, model, config, trials, threshold, variants) -> dict:
+    """B-PinE with other options on the given trials (one batch): collisions below the
+    study's threshold with Wilson intervals, failures, median minimum distance."""
     x0s, ps, ks = [], [], []
     for t in trials:
         x0, p = trial_inputs(scenario, config.seed, t, t + 1)
@@ -96,9 +113,8 @@ def variant_rates(scenario, model, config, trials, threshold, variants) -> dict:
             key=keys[0],
             planner_keys=keys,
         )
-        nx0 = scenario.game().state_dims[0]
-        s = np.asarray(batch.states)
-        d = np.linalg.norm(s[..., 0:2] - s[..., nx0 : nx0 + 2], axis=-1).min(axis=1)
+        m = trial_metrics(scenario, batch, groups=np.full(len(trials), "S1"))
+        d = m.min_distance
         k, n = int(np.sum(d < threshold)), len(trials)
         out[name] = {
             "options": {key: str(v) for key, v in options.items()},
@@ -124,29 +140,24 @@ def main() -> None:
     run = load_run(info["settings"]["run"]["folder"])
     scenario = run.scenario
     rows = read_trials_csv(args.study / "trials.csv")
-    states, params = gt_runs(scenario, config)
+    gt = gt_runs(scenario, config)
     gt_rows = sorted((r for r in rows if r["planner"] == "GT"), key=lambda r: r["trial"])
-    nx0 = scenario.game().state_dims[0]
-    gt_min = np.linalg.norm(states[..., 0:2] - states[..., nx0 : nx0 + 2], axis=-1).min(1)
     # The re-simulation matches the study's GT runs to rounding, not bit for bit, in a few
     # trials (another process and compilation); count them, and keep the study's own
     # (crossing-rule) groups.
     stored = np.asarray([r["min_distance"] for r in gt_rows])
-    mismatch = int(np.sum(np.abs(gt_min - stored) > 1e-6))
+    mismatch = int(np.sum(np.abs(gt["min_distance"] - stored) > 1e-6))
     assert mismatch <= 0.02 * len(stored), f"{mismatch} GT runs differ from the study's"
-    batch = _Batch(states, params)
-    groups = {rule: intersection_groups(scenario, batch, rule=rule) for rule in ("crossing", "box")}
-    regrouped = int(np.sum(groups["crossing"] != np.asarray([r["group"] for r in gt_rows])))
-    groups["crossing"] = np.asarray([r["group"] for r in gt_rows])
+    study_groups = np.asarray([r["group"] for r in gt_rows])
+    regrouped = int(np.sum(gt["group"] != study_groups))
+    groups = {"crossing": study_groups, "box": gt["box"]}
     sizes = {
         rule: {g: int(np.sum(v == g)) for g in ("S1", "S2", "S3")} for rule, v in groups.items()
     }
     box_rows = [dict(r, group=str(groups["box"][r["trial"]])) for r in rows]
     threshold = float(stored.min())
     box = summarise(box_rows, threshold=threshold)
-    left = turns_left(scenario, params)
-    ego_t, opp_t = path_crossing_times(states[..., 0:2], states[..., nx0 : nx0 + 2])
-    margin = (opp_t - ego_t)[left] * scenario.dt
+    margin = gt["margin"][gt["left"]] * scenario.dt
     margin = margin[np.isfinite(margin)]
     out = {
         "study": str(args.study),
@@ -170,7 +181,11 @@ def main() -> None:
         variants = {
             "B-PinE (study settings)": {},
             "B-PinE divergence branching": {"branching_time": "divergence"},
-            "B-PinE no pruning": {"prune_weight": 0.0},
+            "B-PinE hedge memory 0.9": {"hedge_memory": 0.9},
+            "B-PinE hedge memory 0.9, divergence": {
+                "hedge_memory": 0.9,
+                "branching_time": "divergence",
+            },
         }
         out["variants_S1"] = variant_rates(scenario, run.model, config, s1, threshold, variants)
     path = HERE / "results" / "study_groups.json"

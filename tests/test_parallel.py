@@ -249,6 +249,12 @@ def test_the_study_on_ray_writes_the_same_trials(local_ray, tmp_path):
     for name in ("trials.csv", "chunks/chunk-00000.csv"):
         assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "inline" / name).read_bytes()
     assert len((tmp_path / "ray" / "trials.csv").read_text().splitlines()) == 1 + 2
+    # The Ray worker kept its compilations in the study's cache (the inline run, in this
+    # process, does not touch its JAX settings).
+    assert any((tmp_path / "ray" / "jax-cache").iterdir())
+    assert not (tmp_path / "inline" / "jax-cache").exists() or not any(
+        (tmp_path / "inline" / "jax-cache").iterdir()
+    )
 
 
 # ---- interruption (last: it kills the Ray workers) ---------------------------------------
@@ -275,3 +281,29 @@ def test_ctrl_c_stops_the_running_tasks_at_once(kind, request):
         while ray.available_resources().get("CPU", 0) < 2 and time.monotonic() < deadline:
             time.sleep(0.2)
         assert ray.available_resources().get("CPU", 0) == 2
+
+
+@pytest.mark.skipif(
+    os.environ.get("INVERSE_GAMES_SLOW_TESTS") != "1",
+    reason="1-2 min on 2 cores (worker processes compile the intersection simulation); "
+    "INVERSE_GAMES_SLOW_TESTS=1 runs it",
+)
+def test_a_study_resumed_from_the_compilation_cache_writes_the_same_trials(tmp_path):
+    from inverse_games.evaluation import StudyConfig, run_study
+    from inverse_games.inference import pretrained
+
+    # Two chunks on two worker processes: they fill the cache. The chunks are then
+    # deleted and recomputed by fresh workers that load the cached programs; the trials
+    # equal those of an inline run byte for byte.
+    run = pretrained()
+    config = StudyConfig(trials=4, chunk=2, steps=3, planners=("GT", "St-BP"))
+    run_study(run, tmp_path / "inline", config, progress=False)
+    out = tmp_path / "workers"
+    run_study(run, out, config, workers=2, progress=False)
+    entries = sorted(p.name for p in (out / "jax-cache").iterdir())
+    assert entries
+    for chunk in (out / "chunks").iterdir():
+        chunk.unlink()
+    run_study(run, out, config, workers=2, progress=False)
+    assert sorted(p.name for p in (out / "jax-cache").iterdir()) == entries  # all hits
+    assert (out / "trials.csv").read_bytes() == (tmp_path / "inline" / "trials.csv").read_bytes()

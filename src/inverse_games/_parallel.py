@@ -64,6 +64,13 @@ def fills_machine(workers: int) -> bool:
     return hasattr(os, "sched_getaffinity") and workers >= len(os.sched_getaffinity(0))
 
 
+def worker_slot(i: int, workers: int) -> int | None:
+    """The CPU slot of the `i`-th of `workers` processes started (for `bound_children`):
+    `i` when they fill the machine (`fills_machine`), else `None` (unbound); processes
+    started later (a pool's replacements) are unbound."""
+    return i if fills_machine(workers) and i < workers else None
+
+
 @contextlib.contextmanager
 def bound_children(slot: int | None) -> Iterator[None]:
     """Processes started inside are bound to the `slot`-th (modulo their number) of the
@@ -199,7 +206,6 @@ def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
         initializer=_init_worker,
         initargs=(x64,),
     )
-    pin = fills_machine(workers)
     pending = {}
     finished = False
     try:
@@ -207,7 +213,7 @@ def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
         # task until `workers` run): the i-th is bound to CPU i when they fill the machine.
         with sigint_ignored():
             for i, task in enumerate(tasks):
-                with bound_children(i if pin and i < workers else None):
+                with bound_children(worker_slot(i, workers)):
                     pending[pool.submit(fn, *task)] = i
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -361,3 +361,10 @@ def test_summary_with_collisions_matches_the_trial_table(reference, tmp_path):
     summary = finish_study(out)
     assert _check_summary_against_csv(out) == 2
     assert sum(summary[g]["B-MAP"]["collisions"] for g in summary) == 2
+
+
+def test_chunks_run_gt_first_and_alternate_the_other_planners():
+    names = ("GT", "B-PinE", "B-MAP", "R-MLE")
+    assert _study._planner_order(names, 0) == names
+    assert _study._planner_order(names, 3) == ("GT", "R-MLE", "B-MAP", "B-PinE")
+    assert _study._planner_order(("GT",), 1) == ("GT",)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import jax
 
-from .._parallel import bound_children, fills_machine, run_tasks, sigint_ignored
+from .._parallel import bound_children, run_tasks, sigint_ignored, worker_slot
 from ._shards import _remove_stale_temporaries, _simulate_shard, _write_chunk, simulate_chunk
 
 
@@ -84,7 +84,6 @@ def generate_parallel(scenario, settings, out, todo, workers, bar, record) -> No
         ctx.Process(target=_worker_main, args=(*args, os.getpid()), daemon=True)
         for _ in range(workers)
     ]
-    pin = fills_machine(workers)
 
     def handle(message) -> bool:
         kind = message[0]
@@ -109,7 +108,7 @@ def generate_parallel(scenario, settings, out, todo, workers, bar, record) -> No
         # that fill the machine get a CPU each (`bound_children`).
         with sigint_ignored():
             for i, p in enumerate(procs):
-                with bound_children(i if pin else None):
+                with bound_children(worker_slot(i, workers)):
                     p.start()
         while finished < len(todo):
             try:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -97,7 +98,9 @@ def run_chunk(
     keys = episode_keys(config.seed + 1, start, start + config.chunk)
     steps = config.steps or scenario.episode_steps
     metrics, seconds, groups = {}, {}, None
-    for name, planner in make_planners(scenario, model, config).items():
+    planners = make_planners(scenario, model, config)
+    for name in _planner_order(tuple(planners), index):
+        planner = planners[name]
         tic = time.perf_counter()
         batch = simulate(
             scenario, x0, params, steps=steps, planner=planner, key=keys[0], planner_keys=keys
@@ -109,13 +112,40 @@ def run_chunk(
         seconds[name] = time.perf_counter() - tic
         if progress is not None:
             progress(name)
+    metrics = {name: metrics[name] for name in planners}  # the rows in the usual order
     rows = trial_table(metrics, trials=range(start, stop))
-    return {"rows": rows, "seconds": seconds}
+    return {"rows": rows, "seconds": {name: seconds[name] for name in planners}}
 
 
-def _chunk_task(scenario, model, config_dict, index):
-    """A chunk as a picklable work unit (for worker processes and Ray)."""
+def _planner_order(names: tuple[str, ...], index: int) -> tuple[str, ...]:
+    """The order chunk `index` runs its planners in: GT first (its groups are every
+    planner's), then the others, reversed in odd chunks. Why: two workers starting at
+    once then compile different planners first, and with the compilation cache
+    (`run_study`) each loads what the other has compiled instead of compiling it too.
+    The results do not depend on the order."""
+    first, rest = names[:1], names[1:]
+    return first + (rest[::-1] if index % 2 else rest)
+
+
+def _chunk_task(scenario, model, config_dict, index, cache=None):
+    """A chunk as a picklable work unit (for worker processes and Ray). `cache`:
+    `(folder, pid of the study's process)` or `None`; the cache is used in worker
+    processes only (the study's own process has compiled, and keeps, its own setting)."""
+    if cache is not None and os.getpid() != cache[1]:
+        _use_compilation_cache(cache[0])
     return run_chunk(scenario, model, StudyConfig(**_from_dict(config_dict)), index)
+
+
+def _use_compilation_cache(path: str) -> None:
+    """Keep this process's XLA compilations (those over a second) in folder `path`, for
+    the other workers and for a resumed study. Takes effect in a process that has not
+    compiled anything yet (a fresh worker); elsewhere JAX keeps its own setting. A
+    folder that cannot be made leaves the cache off: it only saves time."""
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return
+    jax.config.update("jax_compilation_cache_dir", str(path))
 
 
 def _from_dict(d: dict) -> dict:
@@ -183,6 +213,7 @@ def run_study(
     workers: int = 1,
     ray_address: str | None = None,
     progress: bool = True,
+    compilation_cache: bool = True,
 ) -> dict:
     """Run (or resume) the study of `run`'s belief model in folder `out`.
 
@@ -196,6 +227,11 @@ def run_study(
             `ray_address="local"`).
         ray_address: run the chunks as Ray tasks (see `inverse_games._parallel`).
         progress: a progress bar over chunks.
+        compilation_cache: worker processes keep their XLA compilations in
+            `out/jax-cache` (`jax_compilation_cache_dir`), so that a worker loads what
+            another one compiled, and a resumed study compiles nothing again (a worker
+            pays about 4 minutes of compilation on its first chunk on 2 cores). The
+            cached programs are the same programs: results do not change.
 
     Returns:
         The summary (`summarise` of all rows), also written to `summary.json`.
@@ -230,7 +266,7 @@ def run_study(
     bar = _bar(n_chunks, len(done), progress)
 
     def record(task, result):
-        index = task[-1]
+        index = task[3]
         path = out / "chunks" / f"chunk-{index:05d}.csv"
         write_trials_csv(path, result["rows"])
         info["chunks"][str(index)] = {
@@ -242,7 +278,8 @@ def run_study(
         if bar is not None:
             bar.update(1)
 
-    tasks = [(scenario, run.model, config.to_dict(), i) for i in todo]
+    cache = (str(out / "jax-cache"), os.getpid()) if compilation_cache else None
+    tasks = [(scenario, run.model, config.to_dict(), i, cache) for i in todo]
     tic = time.perf_counter()
     try:
         run_tasks(_chunk_task, tasks, on_result=record, workers=workers, ray_address=ray_address)

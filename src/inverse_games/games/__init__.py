@@ -4,16 +4,9 @@ from ._contingency import ContingencyGame, ContingencyParams
 from ._dynamics import AbstractDynamics, Bicycle, DoubleIntegrator, FunctionDynamics, Unicycle
 from ._gnep import GNEP, GNEPSolution, solve_gnep, solve_gnep_batch
 from ._helpers import halfspace, smooth_max
+from ._solve import GameSolution, shift_warm_start, solve_game, solve_games
 from ._stagewise import StagewiseStructure
-from ._trajectory_game import (
-    GameSolution,
-    Player,
-    Trajectory,
-    TrajectoryGame,
-    shift_warm_start,
-    solve_game,
-    solve_games,
-)
+from ._trajectory_game import Player, Trajectory, TrajectoryGame
 
 __all__ = [
     "GNEP",

@@ -30,8 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray, PyTree
 
-from ..games import solve_games
-from ..games._trajectory_game import shift_warm_start
+from ..games import shift_warm_start, solve_games
 from ..scenarios import AbstractScenario
 from ..solver import DenseStructure, SemismoothNewton
 from ._planner import STEP_SOLVER, AbstractPlanner, Belief, History
