@@ -137,23 +137,28 @@ def test_projected_step_respects_box_clip_and_tolerance(toy, options, guess):
         assert taken.min() < planner.config.steps  # some stopped before the budget
 
 
-def test_compacted_gradient_steps_match_the_reference_descent(toy):
-    """16 episodes stopping at different gradient steps: once at most half are still
-    descending, the steps run on an 8-episode sub-batch (`_bucket`) and are scattered
-    back. Every episode's estimate and step count still equal the numpy descent's."""
+def test_compacted_gradient_steps_match_the_reference_descent(toy, monkeypatch):
+    """Episodes stopping at different gradient steps: once at most half are still
+    descending, the steps run on a sub-batch (`_bucket`; its floor lowered so that the
+    three toy episodes use it and the full batch's compilation is the other tests') and
+    are scattered back. Every estimate and step count still equals the numpy descent's."""
+    from inverse_games.planning import _mle
+
+    monkeypatch.setattr(_mle, "MIN_BUCKET", 1)
+    sizes = []
+    real = _mle._compact_step
+    monkeypatch.setattr(_mle, "_compact_step", lambda *a: sizes.append(a[-1]) or real(*a))
     x0, params, history, a, b, y = toy
-    idx = np.arange(16) % 3
-    hist = History(states=history.states[idx], t=history.t)
-    # Half start at their optimum (they stop at the first step), half far from it.
-    guess = np.r_[TRUE_GOALS[idx[:8]], np.linspace(-0.95, 0.95, 8)]
+    # Two start at their optimum (they stop at the first step), one far from it.
+    guess = np.r_[TRUE_GOALS[:2], -0.9]
     planner = MaximumLikelihood.uniform(TOY)
-    carry = planner.init_from(x0[idx], params[idx], guess[:, None])
-    new, _ = planner.estimate(carry, hist)
-    expected, taken = _reference(guess, a[idx], b[idx], y[idx], planner.config)
+    carry = planner.init_from(x0, params, guess[:, None])
+    new, _ = planner.estimate(carry, history)
+    expected, taken = _reference(guess, a, b, y, planner.config)
     np.testing.assert_allclose(np.asarray(new.estimate)[:, 0], expected, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(np.asarray(new.gradient_steps), taken)
-    # The compacted path ran: after the first (full) step, 8 episodes were still going.
-    assert np.all(taken[:8] == 0) and np.all(taken[8:] >= 2), taken
+    assert taken[:2].tolist() == [0, 0] and taken[2] >= 2, taken
+    assert sizes and set(sizes) == {1}  # every step after the first ran compacted
 
 
 def test_planner_reads_only_the_known_part_of_the_true_parameters(toy):

@@ -189,13 +189,17 @@ def _gradient_step(scenario, solver, rates, known, first, seen, state: _Descent)
     )
 
 
+MIN_BUCKET = 8  # smaller batches are not worth a compilation of their own
+
+
 def _bucket(active: int, n_ep: int) -> int:
     """The batch a gradient step runs on: all `n_ep` episodes, or the smallest of
-    `n_ep // 2`, `n_ep // 4` that holds the `active` ones. Why: late in a simulation
-    step's descent most episodes have stopped, but a batched step still solves and
-    differentiates every member; two smaller sizes bound the extra compilations."""
+    `n_ep // 2`, `n_ep // 4` (at least `MIN_BUCKET`) that holds the `active` ones. Why:
+    late in a simulation step's descent most episodes have stopped, but a batched step
+    still solves and differentiates every member; two smaller sizes bound the extra
+    compilations."""
     for size in (n_ep // 4, n_ep // 2):
-        if 8 <= size and active <= size:
+        if MIN_BUCKET <= size and active <= size:
             return size
     return n_ep
 
