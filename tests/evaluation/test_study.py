@@ -251,6 +251,8 @@ def test_a_missing_run_folder_gives_a_clear_run_error(tmp_path):
         ({"study": {"steps": -1}}, "[study] steps: must be an integer >= 0"),
         ({"study": {"branching_time": "sometimes"}}, "[study] branching_time"),
         ({"study": {"branching_time": 2.5}}, "[study] branching_time: must be a string"),
+        ({"study": {"hedge_memory": 1.0}}, "[study] hedge_memory: must be a number in [0, 1)"),
+        ({"study": {"hedge_memory": "0.9"}}, "[study] hedge_memory: must be a number"),
         ({"study": {}, "train": {}}, "unknown table(s) ['train']"),
     ],
 )
