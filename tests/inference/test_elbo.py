@@ -5,6 +5,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from _toy import ToyLine
 from conftest import SMALL
 
@@ -46,7 +47,9 @@ def _toy_batch(scenario, n=4):
     y = jax.vmap(scenario.observe)(states).reshape(n, -1)
     y = y + 0.05 * jax.random.normal(jax.random.PRNGKey(6), y.shape)
     n_z = sol.mcp.z.shape[1]
-    return Batch(y, x0, params, jnp.zeros((n, n_z)), jnp.ones(n, bool)), y
+    return Batch(
+        y, x0[:, None], params, jnp.zeros((n, SMALL.components, 1, n_z)), jnp.ones(n, bool)
+    ), y
 
 
 @eqx.filter_jit
@@ -64,7 +67,7 @@ def _setup():
     model = StructuredVAE(
         SMALL, y.mean(0), y.std(0) + 0.1, scenario.hidden_box, key=jax.random.PRNGKey(1)
     )
-    om = GameObservationModel(scenario, SemismoothNewton(), jnp.full(y.shape[1], 2.0))
+    om = GameObservationModel(scenario, SemismoothNewton())
     return model, batch, om
 
 
@@ -120,3 +123,124 @@ def test_failed_solves_are_masked():
         strict=True,
     ):
         assert bool(jnp.all(jnp.isfinite(a))) and np.allclose(a, b)
+
+
+def _played_windows(scenario, n=3):
+    """Receding-horizon play of the toy game (the simulator) and its windows: observed
+    states, each window's true states, the true parameters."""
+    from inverse_games.data import extract_windows
+    from inverse_games.simulation import simulate
+
+    x0, params = scenario.sample_episodes(jax.random.split(jax.random.PRNGKey(8), n))
+    played = simulate(scenario, x0, params, steps=8)
+    states = np.asarray(played.states)
+    obs = np.asarray(jax.vmap(scenario.observe)(played.states))
+    w = scenario.horizon
+    rows = [extract_windows(states[e], obs[e], w) for e in range(n)]
+    y = np.concatenate([r[2] for r in rows])
+    starts = [r[0] for r in rows]
+    window_states = np.concatenate(
+        [states[e][s[:, None] + np.arange(w)] for e, s in enumerate(starts)]
+    )
+    known = np.concatenate(
+        [np.repeat(np.asarray(params)[e][None], len(s), 0) for e, s in enumerate(starts)]
+    )
+    return y, window_states, known
+
+
+def test_one_step_segments_reproduce_receding_horizon_play():
+    """The data are receding-horizon play. With the true goal the one-step-ahead model
+    (`segment=1`) predicts every window exactly; the paper's single open-loop solve
+    (`segment=None`) does not; `segment=2` is the open-loop plan from every other true
+    state, each used for two steps (solved here one by one with `solve_game`)."""
+    from inverse_games.games import solve_game
+
+    scenario = ToyLine()
+    y, states, known = _played_windows(scenario)
+    truth = jnp.asarray(known[:, 1:])
+    n, w = len(y), scenario.horizon
+    game = scenario.game()
+    n_z = game.mcp_size(jnp.float64, scenario.with_hidden(known[0], truth[0]))
+
+    def predict(segment):
+        om = GameObservationModel(scenario, SemismoothNewton(), segment=segment)
+        anchors = states[:, :: segment or w][:, : om.segments(w)]
+        s = anchors.shape[1]
+        batch = Batch(
+            jnp.asarray(y),
+            jnp.asarray(anchors),
+            jnp.asarray(known),
+            jnp.zeros((n, 1, s, n_z)),
+            jnp.ones(n, bool),
+        )
+        pred = om.predict(batch, truth[:, None])
+        assert bool(jnp.all(pred.converged)) and pred.z.shape == (n, 1, s, n_z)
+        return np.asarray(pred.observations[:, 0])
+
+    assert np.max(np.abs(predict(1) - y)) < 1e-8
+    assert np.max(np.abs(predict(None) - y)) > 1e-3
+    by_hand = []
+    for i in range(n):
+        parts = []
+        for a in (0, 2):
+            sol = solve_game(
+                game, jnp.asarray(states[i, a]), scenario.with_hidden(known[i], truth[i])
+            )
+            parts.append(scenario.observe(jnp.concatenate(sol.states, -1)[1:3]))
+        by_hand.append(np.concatenate(parts).ravel())
+    assert np.allclose(predict(2), np.stack(by_hand), atol=1e-9)
+    with pytest.raises(ValueError, match="segment start"):
+        om = GameObservationModel(scenario, SemismoothNewton(), segment=2)
+        om.predict(
+            Batch(
+                jnp.asarray(y),
+                jnp.asarray(states[:, :1]),
+                jnp.asarray(known),
+                jnp.zeros((n, 1, 1, n_z)),
+                jnp.ones(n, bool),
+            ),
+            truth[:, None],
+        )
+
+
+def test_learned_noise_is_the_root_mean_squared_residual_at_its_optimum():
+    """With a learned noise the ELBO's gradient in each dimension's noise vanishes where
+    the noise is the root mean squared residual of that dimension (the closed-form
+    maximiser of the Gaussian likelihood in sigma; with two components the residuals are
+    weighted by q(c | y)), and points towards it elsewhere."""
+    scenario = ToyLine()
+    batch, y = _toy_batch(scenario)
+    config = eqx.tree_at(lambda c: c.likelihood, SMALL, "learned")
+    model = StructuredVAE(
+        config, y.mean(0), y.std(0) + 0.1, scenario.hidden_box, key=jax.random.PRNGKey(1)
+    )
+    om = GameObservationModel(scenario, SemismoothNewton())
+    key = jax.random.PRNGKey(2)
+
+    def loss(log_noise):
+        m = eqx.tree_at(lambda m: m.log_noise, model, log_noise)
+        return negative_elbo(m, batch, om, key=key)[0]
+
+    # The residuals of this key's sample (the noise does not change the sample).
+    assert model.components == 2
+    log_w, mean, std = jax.vmap(model.encode)(batch.observations)
+    eps = jax.random.normal(key, mean.shape, dtype=mean.dtype)
+    c = jnp.broadcast_to(jnp.arange(2), log_w.shape)
+    theta = jax.vmap(jax.vmap(model.decode))(mean + std * eps, c)
+    r = batch.observations[:, None] - om.predict(batch, theta).observations  # (B, 2, k)
+    w = jnp.exp(log_w)[..., None]
+    rms = jnp.sqrt(jnp.sum(w * r**2, axis=(0, 1)) / len(r))
+    at_optimum = jnp.log(rms - model.min_noise)
+    grad = jax.grad(loss)
+    assert float(jnp.max(jnp.abs(grad(at_optimum)))) < 1e-8
+    assert bool(jnp.all(grad(at_optimum - 0.5) < 0))  # too small: the step raises it
+    assert bool(jnp.all(grad(at_optimum + 0.5) > 0))
+    # Fixed noise: no gradient reaches it.
+    fixed = StructuredVAE(
+        SMALL, y.mean(0), y.std(0) + 0.1, scenario.hidden_box, key=jax.random.PRNGKey(1)
+    )
+    g = jax.grad(
+        lambda p: negative_elbo(eqx.tree_at(lambda m: m.log_noise, fixed, p), batch, om, key=key)[0]
+    )(fixed.log_noise)
+    assert float(jnp.max(jnp.abs(g))) == 0.0
+    assert np.allclose(fixed.noise_std, SMALL.likelihood_noise)

@@ -49,7 +49,6 @@ class _AffineModel(eqx.Module):
 
     A: jax.Array
     b: jax.Array
-    inv_variance: jax.Array
     reach: float = eqx.field(static=True)
     cold: float = eqx.field(static=True, default=np.inf)
     hole: float = eqx.field(static=True, default=np.nan)
@@ -63,12 +62,14 @@ class _AffineModel(eqx.Module):
         return SimpleNamespace(mcp_size=lambda dtype, params: params.shape[0])
 
     def predict(self, batch, theta):
-        warm = batch.warm_starts
+        warm = batch.warm_starts[:, 0, 0]  # one parameter vector, one segment
+        theta = theta[:, 0]
         cold = jnp.all(warm == 0, axis=1) & (theta[:, 0] <= self.cold)
         ok = cold | (jnp.max(jnp.abs(warm - theta), axis=1) <= self.reach)
         ok = ok & ~(jnp.abs(theta[:, 0] - self.hole) < 1e-6)
-        z = jnp.where(ok[:, None], theta, jnp.nan)
-        return theta @ self.A.T + self.b, SimpleNamespace(converged=ok, mcp=SimpleNamespace(z=z))
+        z = jnp.where(ok[:, None], theta, jnp.nan)[:, None, None]
+        y_hat = (theta @ self.A.T + self.b)[:, None]
+        return SimpleNamespace(observations=y_hat, converged=ok[:, None], z=z)
 
 
 def _observe(scenario, theta):
@@ -79,11 +80,8 @@ def _observe(scenario, theta):
 
 
 def _likelihood(scenario, k, sigma):
-    # A non-constant normaliser: inv_variance = (obs_std / sigma)^2 makes the noise sigma
-    # in raw units whatever obs_std is, which the closed form below assumes.
-    obs_std = np.linspace(0.5, 2.0, k)
-    om = GameObservationModel(scenario, SemismoothNewton(), jnp.asarray((obs_std / sigma) ** 2))
-    return om, obs_std
+    """The observation model and its noise `sigma` (raw units) in every dimension."""
+    return GameObservationModel(scenario, SemismoothNewton()), np.full(k, sigma)
 
 
 @pytest.fixture(scope="module")
@@ -161,13 +159,12 @@ def test_two_dimensional_grid_equals_the_gaussian_closed_form():
     rng = np.random.default_rng(1)
     k, sigma, m0, s0 = 6, 0.8, (0.2, -0.1), (0.5, 0.5)
     A, b = rng.standard_normal((k, 2)), rng.standard_normal(k)
-    obs_std = np.linspace(0.5, 2.0, k)
-    inv_variance = jnp.asarray((obs_std / sigma) ** 2)
+    obs_std = np.full(k, sigma)  # the likelihood's noise
     y = A @ np.array([0.4, 0.1]) + b + sigma * rng.standard_normal(k)
     prior = GoalMixture((1.0,), (m0,), (s0,), ("all",), ((-3.0, -3.0), (3.0, 3.0)))
     points, volume = grid_points(prior.box, (30, 30))
     # Cold starts only in the first column (centres at -2.9).
-    model = _AffineModel(jnp.asarray(A), jnp.asarray(b), inv_variance, reach=0.201, cold=-2.8)
+    model = _AffineModel(jnp.asarray(A), jnp.asarray(b), reach=0.201, cold=-2.8)
     ll, failed = grid_log_likelihood(model, obs_std, y, np.zeros(1), np.zeros(1), points, (30, 30))
     assert failed == 0
     lp = log_prior_density(prior, points)
@@ -180,14 +177,14 @@ def test_two_dimensional_grid_equals_the_gaussian_closed_form():
     assert np.allclose(centres, -2.9 + 0.2 * np.arange(30)) and np.isclose(marginal.sum(), 1)
     assert np.isclose(marginal @ centres, mean[1], atol=1e-9)
     # A solver that cannot bridge one column: only the first (from zeros) converges.
-    short = _AffineModel(jnp.asarray(A), jnp.asarray(b), inv_variance, reach=0.19, cold=-2.8)
+    short = _AffineModel(jnp.asarray(A), jnp.asarray(b), reach=0.19, cold=-2.8)
     ll, failed = grid_log_likelihood(short, obs_std, y, np.zeros(1), np.zeros(1), points, (30, 30))
     assert failed == 900 - 30 and np.all(np.isfinite(ll[:30])) and np.all(ll[30:] == -np.inf)
     # 1-D: strided chunks (4 solves of 16, 14 padding slots); row c + 1 continues row c.
     assert np.array_equal(
         reference._solve_order((10,), 4), [[0, 3, 6, 9], [1, 4, 7, 10], [2, 5, 8, 10]]
     )  # 10 marks padding
-    line_model = _AffineModel(jnp.asarray(A[:, :1]), jnp.asarray(b), inv_variance, reach=0.121)
+    line_model = _AffineModel(jnp.asarray(A[:, :1]), jnp.asarray(b), reach=0.121)
     line_points, _ = grid_points(((-3.0,), (3.0,)), 50)
     args = (obs_std, y, np.zeros(1), np.zeros(1), line_points, (50,))
     ll, failed = grid_log_likelihood(line_model, *args, width=16)
@@ -196,7 +193,7 @@ def test_two_dimensional_grid_equals_the_gaussian_closed_form():
     # A failed solve passes on its own warm start, not its (NaN) result: with a reach of
     # two cells the chain steps over the hole at cell 21.
     hole = float(line_points[21, 0])
-    holed = _AffineModel(line_model.A, line_model.b, inv_variance, reach=0.241, hole=hole)
+    holed = _AffineModel(line_model.A, line_model.b, reach=0.241, hole=hole)
     ll, failed = grid_log_likelihood(holed, *args, width=16)
     assert failed == 1 and ll[21] == -np.inf
     assert np.allclose(np.delete(ll, 21), np.delete(closed, 21), rtol=1e-12)
@@ -381,11 +378,11 @@ def test_cache_is_reused_refused_for_other_settings_and_resumed(
     assert np.array_equal(again.log_likelihood, plain.log_likelihood)
     assert np.array_equal(again.failed, plain.failed)
 
-    other_om = GameObservationModel(scenario, om.solver, 2 * om.inv_variance)
+    other_om = GameObservationModel(scenario, om.solver, segment=2)
     for args, what in [
-        ((other_om, obs_std, toy_windows, PRIOR), "inv_variance"),
+        ((other_om, obs_std, toy_windows, PRIOR), "segment"),
         ((om, obs_std, toy_windows.take(np.arange(4)), PRIOR), "windows"),
-        ((om, obs_std * 1.1, toy_windows, PRIOR), "obs_std"),
+        ((om, obs_std * 1.1, toy_windows, PRIOR), "noise"),
     ]:
         with pytest.raises(ReferenceCacheError, match=what):
             reference_posteriors(*args, cache=path, **kw)

@@ -71,3 +71,28 @@ def test_warm_start_from_the_optimum_stays_there_and_bad_shapes_are_named():
         kmeans(points, 2, key=jax.random.PRNGKey(0), initial=np.zeros((3, 2)))
     with pytest.raises(ValueError, match="restarts >= 1"):
         kmeans(points, 2, key=jax.random.PRNGKey(0), restarts=0)
+
+
+def test_medoids_are_the_brute_force_medoids_and_lie_on_the_data():
+    from inverse_games.planning import medoids
+
+    rng = np.random.default_rng(2)
+    # Cluster 0 holds two tight blobs: its mean falls between them, where no point is.
+    a = rng.normal([0.0, 0.0], 0.02, (60, 2))
+    b = rng.normal([1.0, 0.0], 0.02, (40, 2))
+    c = rng.normal([0.0, 3.0], 0.05, (50, 2))
+    points = np.concatenate([a, b, c])
+    labels = np.array([0] * 100 + [1] * 50)
+    perm = rng.permutation(len(points))
+    points, labels = points[perm], labels[perm]
+    means = np.stack([points[labels == k].mean(0) for k in (0, 1)])
+    got = np.asarray(medoids(jnp.asarray(points), jnp.asarray(labels), jnp.asarray(means), 150))
+    for k in (0, 1):
+        part = points[labels == k]
+        cost = np.linalg.norm(part[:, None] - part[None], axis=-1).sum(1)
+        assert np.allclose(got[k], part[np.argmin(cost)])
+    # The heavier blob's medoid, not the empty middle the mean sits in.
+    assert np.linalg.norm(got[0] - [0.0, 0.0]) < 0.1 and abs(means[0, 0] - 0.4) < 0.05
+    # A cluster without a candidate keeps its given centre.
+    few = np.asarray(medoids(jnp.asarray(points), jnp.asarray(labels), jnp.asarray(means), 1))
+    assert np.allclose(few[1 - labels[0]], means[1 - labels[0]])

@@ -27,7 +27,10 @@ import numpy as np
 from .._io import atomic_path
 
 FORMAT = "inverse-games-run"
-VERSION = 1
+VERSION = 2
+# Version 1: before latent mixtures, segmented predictions and the model's own noise. Its
+# runs are read for inference (`load_run` upgrades them), not resumed.
+READABLE = (1, 2)
 RUN_FILE = "run.json"
 
 
@@ -95,9 +98,10 @@ def read_run(folder: str | Path) -> dict:
         raise RunError(f"{path}: corrupt run file ({err})") from None
     if not isinstance(run, dict) or run.get("format") != FORMAT:
         raise RunError(f"{path}: not an {FORMAT} file")
-    if run.get("version") != VERSION:
+    if run.get("version") not in READABLE:
         raise RunError(
-            f"{path}: run format version {run.get('version')!r}, this library reads {VERSION}"
+            f"{path}: run format version {run.get('version')!r}, this library reads "
+            f"{list(READABLE)}"
         )
     for key in ("scenario", "dataset", "config", "sizes", "epoch", "step", "history"):
         if key not in run:

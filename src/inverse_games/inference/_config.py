@@ -23,37 +23,80 @@ class ConfigError(ValueError):
     """An invalid configuration file or value."""
 
 
+LIKELIHOODS = ("noise", "learned", "authors")
+
+
 class VAEConfig(eqx.Module):
     """Sizes and likelihood of a structured VAE (defaults: the authors' intersection model,
     ../shared/reference/experiment_settings.md).
 
     Attributes:
         latent_dim: dimension of the latent `z` (16).
+        components: `K`, components of the latent prior (`StructuredVAE`): a discrete
+            `c` with learned weights and a Gaussian `z` per component, so that the
+            learned prior can have `K` separate modes. `2` (the intersection's left
+            turn and straight on); `1` is the paper's single Gaussian. Each training
+            window is solved once per component.
         encoder_widths: hidden widths of the encoder MLP (ReLU), `(128, 128)`; its output
             layer gives the mean and the standard deviation (softplus + `min_scale`) of
             `q(z | y)`.
         decoder_widths: hidden widths of the decoder MLP (ReLU), `(80, 80)`; its output is
             tanh-squashed into the scenario's `hidden_box`.
         min_scale: floor added to the encoder's standard deviation.
-        likelihood_variance: variance of the Gaussian likelihood per observation
-            dimension, in units of that dimension's variance over the training windows.
-            The authors' loss (sum of squared z-normalised errors) is `0.5`: a broad
-            likelihood, the spread of the whole dataset.
-        likelihood_noise: if set, the likelihood's standard deviation in the
-            observation's own units (for example the dataset's observation noise); it
-            replaces `likelihood_variance` (variance `noise^2 / std_train^2` in normalised
-            units).
+        likelihood: the Gaussian likelihood's observation noise.
+            `"noise"` (default): standard deviation `likelihood_noise` in the
+            observation's units, the same for every dimension; `None` takes the
+            dataset's recorded observation noise (`generate --noise`), so the likelihood
+            is the data's own noise model.
+            `"learned"`: one standard deviation per observation dimension, trained with
+            the networks (it maximises the ELBO, i.e. it is estimated from the data),
+            starting from `likelihood_noise` (or the dataset's noise, or a tenth of the
+            data's spread) and floored at `min_noise`. Needs noisy data: with
+            noise-free data and an exact prediction it falls to the floor.
+            `"authors"`: variance `likelihood_variance` times each dimension's variance
+            over the training windows (the authors' plain sum of squared z-normalised
+            errors, `0.5`): a broad likelihood, the spread of the whole dataset.
+        likelihood_variance: see `"authors"`.
+        likelihood_noise: see `"noise"` and `"learned"`.
+        min_noise: the learned noise's floor (observation units).
+        prediction_segment: steps per open-loop segment of the predicted window
+            (`GameObservationModel.segment`): every `prediction_segment` steps the
+            prediction restarts from the true state, as receding-horizon play does. `5`
+            by default; `None` is the paper's single open-loop solve per window, `1` the
+            one-step-ahead model (exact for receding-horizon data, 3 times the solves
+            of `5`).
+
+    `VAEConfig.preset("authors")` is the paper's model: one Gaussian latent, the
+    authors' likelihood and one open-loop solve per window.
     """
 
     latent_dim: int = 16
+    components: int = 2
     encoder_widths: tuple[int, ...] = (128, 128)
     decoder_widths: tuple[int, ...] = (80, 80)
     min_scale: float = 1e-6
+    likelihood: str = "noise"
     likelihood_variance: float = 0.5
     likelihood_noise: float | None = None
+    min_noise: float = 1e-3
+    prediction_segment: int | None = 5
+
+    @classmethod
+    def preset(cls, name: str, **changes) -> VAEConfig:
+        """A named configuration: `"default"` (`VAEConfig()`) or `"authors"` (the paper's
+        likelihood, variance `0.5 std_train^2`, and one open-loop solve per window);
+        `changes` override its fields."""
+        presets = {
+            "default": {},
+            "authors": {"likelihood": "authors", "prediction_segment": None, "components": 1},
+        }
+        if name not in presets:
+            raise ConfigError(f"[model] preset: unknown {name!r}; known: {sorted(presets)}")
+        return cls(**{**presets[name], **changes})
 
     def __check_init__(self):
         _positive_int("model", "latent_dim", self.latent_dim)
+        _positive_int("model", "components", self.components)
         for name in ("encoder_widths", "decoder_widths"):
             widths = getattr(self, name)
             if not isinstance(widths, tuple) or not widths:
@@ -61,9 +104,21 @@ class VAEConfig(eqx.Module):
             for w in widths:
                 _positive_int("model", name, w)
         _positive("model", "min_scale", self.min_scale)
+        if self.likelihood not in LIKELIHOODS:
+            raise ConfigError(
+                f"[model] likelihood: must be one of {list(LIKELIHOODS)}, got {self.likelihood!r}"
+            )
         _positive("model", "likelihood_variance", self.likelihood_variance)
+        _positive("model", "min_noise", self.min_noise)
         if self.likelihood_noise is not None:
             _positive("model", "likelihood_noise", self.likelihood_noise)
+            if self.likelihood == "learned" and not self.likelihood_noise > self.min_noise:
+                raise ConfigError(
+                    f"[model] likelihood_noise: the learned noise starts there, so it must "
+                    f"exceed min_noise = {self.min_noise}, got {self.likelihood_noise}"
+                )
+        if self.prediction_segment is not None:
+            _positive_int("model", "prediction_segment", self.prediction_segment)
 
 
 class TrainConfig(eqx.Module):
@@ -85,6 +140,8 @@ class TrainConfig(eqx.Module):
         clip_value: gradients are clipped element-wise to `[-clip_value, clip_value]` (50,
             the authors').
         kl_weight: weight of the KL term (1 for the ELBO).
+        kl_warmup_epochs: the KL weight rises linearly from 0 to `kl_weight` over this
+            many epochs (0: no warm-up); validation always uses `kl_weight`.
         seed: seeds initialisation, shuffling and the reparameterisation noise.
         warm_start: keep each window's last equilibrium and start its next solve there.
         skip_failed_windows: leave out windows with a failed simulation step.
@@ -105,6 +162,7 @@ class TrainConfig(eqx.Module):
     final_lr_fraction: float = 0.05
     clip_value: float = 50.0
     kl_weight: float = 1.0
+    kl_warmup_epochs: float = 0.0
     seed: int = 0
     warm_start: bool = True
     skip_failed_windows: bool = True
@@ -119,6 +177,10 @@ class TrainConfig(eqx.Module):
         _positive("train", "clip_value", self.clip_value)
         if not isinstance(self.kl_weight, int | float) or self.kl_weight < 0:
             raise ConfigError(f"[train] kl_weight: must be >= 0, got {self.kl_weight!r}")
+        if not isinstance(self.kl_warmup_epochs, int | float) or self.kl_warmup_epochs < 0:
+            raise ConfigError(
+                f"[train] kl_warmup_epochs: must be >= 0, got {self.kl_warmup_epochs!r}"
+            )
         if self.schedule not in ("cosine", "constant"):
             raise ConfigError(
                 f"[train] schedule: must be 'cosine' or 'constant', got {self.schedule!r}"
@@ -187,15 +249,20 @@ def coerce_value(
 
 
 def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
-    nullable = field.default is None and field.name == "likelihood_noise"
+    nullable = field.name in ("likelihood_noise", "prediction_segment")
     where = f"[{table}] {field.name}"
+    if field.name == "prediction_segment":
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool)):
+            raise ConfigError(f"{where}: must be an integer or absent, got {value!r}")
+        return value
     return coerce_value(where, field.default, value, items=(int, "integers"), nullable=nullable)
 
 
 def config_from_dict(data: dict, *, source: str = "config") -> tuple[VAEConfig, TrainConfig]:
     """Build both configurations from `{"model": {...}, "train": {...}}` (either table may
-    be missing: defaults). Unknown tables or keys, wrong types and out-of-range values
-    raise `ConfigError` naming them."""
+    be missing: defaults). `[model] preset = "authors"` starts from a named preset
+    (`VAEConfig.preset`) whose fields the table's other keys override. Unknown tables or
+    keys, wrong types and out-of-range values raise `ConfigError` naming them."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: must be a table of tables ('model', 'train')")
     unknown = sorted(set(data) - set(_TABLES))
@@ -206,9 +273,18 @@ def config_from_dict(data: dict, *, source: str = "config") -> tuple[VAEConfig, 
         entries = data.get(table, {})
         if not isinstance(entries, dict):
             raise ConfigError(f"{source}: [{table}] must be a table, got {entries!r}")
-        built.append(
-            build_table(cls, table, entries, source, lambda f, v, t=table: _coerce(t, f, v))
-        )
+        entries = dict(entries)
+        preset = entries.pop("preset", None) if cls is VAEConfig else None
+        cfg = build_table(cls, table, entries, source, lambda f, v, t=table: _coerce(t, f, v))
+        if preset is not None:
+            # A named preset, with the table's other keys overriding its fields.
+            if not isinstance(preset, str):
+                raise ConfigError(f"{source}: [model] preset: must be a name, got {preset!r}")
+            try:
+                cfg = VAEConfig.preset(preset, **{k: getattr(cfg, k) for k in entries})
+            except ConfigError as err:
+                raise ConfigError(f"{source}: {err}") from None
+        built.append(cfg)
     return built[0], built[1]
 
 

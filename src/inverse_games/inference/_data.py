@@ -24,9 +24,19 @@ class Windows:
         skipped: how many windows of the split were left out (failed simulation steps).
     """
 
-    def __init__(self, observations, initial_states, known, truth, episode, start, skipped=0):
+    def __init__(
+        self, observations, initial_states, known, truth, episode, start, skipped=0, states=None
+    ):
         self.observations = np.asarray(observations)
         self.initial_states = np.asarray(initial_states)
+        self.states = self.initial_states[:, None] if states is None else np.asarray(states)
+        if self.states.shape[:1] != self.initial_states.shape[:1] or not np.array_equal(
+            self.states[:, 0], self.initial_states
+        ):
+            raise ValueError(
+                f"Windows: states {self.states.shape} must start with the initial states "
+                f"{self.initial_states.shape}"
+            )
         self.known = np.asarray(known)
         self.truth = np.asarray(truth)
         self.episode = np.asarray(episode)
@@ -44,7 +54,21 @@ class Windows:
             self.truth[idx],
             self.episode[idx],
             self.start[idx],
+            states=self.states[idx],
         )
+
+    def anchors(self, segment: int | None, window: int) -> np.ndarray:
+        """`(N, S, nx)` the true states the `S = ceil(window / segment)` segments of each
+        window start from: rows `0, segment, 2 segment, ...` of `states` (`None`: the
+        initial state alone, `S = 1`)."""
+        if segment is None or segment >= window:
+            return self.initial_states[:, None]
+        if self.states.shape[1] < window:
+            raise ValueError(
+                f"Windows: segments of {segment} steps need the states of all {window} "
+                f"steps of a window, these windows hold {self.states.shape[1]}"
+            )
+        return self.states[:, :window:segment]
 
 
 def check_dataset(dataset: Dataset, scenario: AbstractScenario | None = None) -> AbstractScenario:
@@ -77,9 +101,9 @@ def load_windows(dataset: Dataset, split: str, *, skip_failed: bool = True) -> W
     row = {int(e): i for i, e in enumerate(ep["episode"])}
     idx = np.asarray([row[int(e)] for e in w["window_episode"]], dtype=int)
     window = int(dataset.manifest["window"])
+    steps = w["window_start"][:, None] + np.arange(window)[None, :]
     keep = np.ones(len(idx), bool)
     if skip_failed:
-        steps = w["window_start"][:, None] + np.arange(window)[None, :]
         keep = ~ep["failures"][idx[:, None], steps].any(axis=1)
     return Windows(
         w["observations"][keep],
@@ -89,6 +113,7 @@ def load_windows(dataset: Dataset, split: str, *, skip_failed: bool = True) -> W
         w["window_episode"][keep],
         w["window_start"][keep],
         skipped=int((~keep).sum()),
+        states=ep["states"][idx[:, None], steps][keep],
     )
 
 

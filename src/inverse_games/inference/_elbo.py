@@ -1,27 +1,42 @@
 """The game-informed observation model and the negative ELBO (paper eq. (elbo)).
 
-For a batch of windows with raw observations `y`, initial states `x0` and known
-parameters (the ego's goal or desired speed), one reparameterised sample per window:
+For a batch of windows with raw observations `y`, the true states the window's segments
+start from and known parameters (the ego's goal or desired speed), one reparameterised
+sample per window:
 
     (m, s) = encoder(y),   z = m + s * eps,   theta = decoder(z),
     params = scenario.with_hidden(known, theta),
-    y_hat  = observe(solve_game(x0, params)),                 (the game solver)
-    -ELBO  = 0.5 * sum(((y - y_hat) / std_train)^2 / v) + KL(q(z | y) || N(0, I)),
+    y_hat  = observe(solve_game(x_anchor, params)) per segment,          (the game solver)
+    -ELBO  = 0.5 sum(((y - y_hat) / sigma)^2) + sum(log sigma) + KL(q(z | y) || N(0, I)),
 
-with `v` the likelihood variance in normalised units (0.5 by default: the authors' loss,
-the plain sum of squared z-normalised errors). The constant `0.5 * sum(log(2 pi v
-std_train^2))` of the Gaussian log-density is left out (reported values are the negative
-ELBO up to that constant). Gradients reach the decoder through the equilibrium by the
-implicit function theorem (`solve_games`' custom JVP); windows whose solve did not
-converge are masked out of the loss (and counted).
+with `sigma` the model's observation noise per dimension (`StructuredVAE.noise_std`, in
+the observation's units; fixed, or learned). The constant `0.5 k log(2 pi)` of the
+Gaussian log-density is left out.
+
+Why segments. The data are receding-horizon play: at every step each agent solves the
+game from the present state and applies the first control. The paper's model predicts a
+window by *one* open-loop solve from its first state (`segment=None`), which is not how
+the data were made: with the true goal the prediction misses late windows by a median
+0.0077 (raw units, intersection), an error along directions the data barely pin, so the
+best-fitting goal drifts towards the goal box's edges. `segment=a` restarts the
+prediction every `a` steps from the true state there (teacher forcing): each segment is
+the agents' plan from that state, executed for `a` steps. `a = 1` is the one-step-ahead
+model, exact for receding-horizon data; `a = 5` misses by 3e-4 at the median for a third
+of its cost (bench/vae.py measures both).
+
+Gradients reach the decoder through the equilibria by the implicit function theorem
+(`solve_games`' custom JVP); windows with a segment whose solve did not converge are
+masked out of the loss (and counted).
 """
 
 from __future__ import annotations
 
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, PRNGKeyArray
+from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
 
 from ..games import TrajectoryGame, solve_games
 from ..scenarios import AbstractScenario
@@ -34,58 +49,137 @@ class Batch(eqx.Module):
 
     Attributes:
         observations: `(B, k)` raw observation windows.
-        initial_states: `(B, nx)` joint state each window's game starts from.
+        initial_states: `(B, S, nx)` the true joint state each of the window's `S`
+            segments starts from (`S = 1`: the window's initial state).
         known: `(B, P)` the episodes' flat game parameters; only their known part is used.
-        warm_starts: `(B, n_z)` solver starting points (zeros, or each window's last
-            equilibrium).
+        warm_starts: `(B, K, S, n_z)` solver starting points of the `K` predictions of
+            each window (one per latent component) and its segments (zeros, or the last
+            equilibrium found there).
         valid: `(B,)` False for padding rows.
     """
 
     observations: Float[Array, "B k"]
-    initial_states: Float[Array, "B nx"]
+    initial_states: Float[Array, "B S nx"]
     known: Float[Array, "B P"]
-    warm_starts: Float[Array, "B nz"]
+    warm_starts: Float[Array, "B K S nz"]
     valid: Bool[Array, " B"]
 
 
+class Prediction(eqx.Module):
+    """What `GameObservationModel.predict` returns for `K` parameter vectors of each of
+    `B` windows.
+
+    Attributes:
+        observations: `(B, K, k)` predicted raw observations.
+        converged: `(B, K)` every segment's solve converged.
+        iterations: `(B, K)` Newton iterations, summed over the segments.
+        z: `(B, K, S, n_z)` the segments' MCP solutions (warm starts for the next visit).
+    """
+
+    observations: Float[Array, "B K k"]
+    converged: Bool[Array, "B K"]
+    iterations: Int[Array, "B K"]
+    z: Float[Array, "B K S nz"]
+
+
 class GameObservationModel(eqx.Module):
-    """`theta -> y_hat`: solve the scenario's game from a window's initial state with the
-    hidden parameters `theta` and observe the predicted trajectory (states 1..T, as the
-    dataset's windows). `inv_variance` is `1 / v` per normalised observation dimension."""
+    """`theta -> y_hat`: the observation a window would show if the opponent's hidden
+    parameters were `theta`.
+
+    Attributes:
+        scenario: the scenario (its game, `with_hidden`, `observe`).
+        solver: options of the solves.
+        segment: steps per open-loop segment. `None` (the paper's model): one solve from
+            the window's initial state predicts all of it. `a`: the window is cut into
+            `ceil(W / a)` segments, each predicted by a solve from the true state at its
+            start (`Batch.initial_states[:, s]`), of which the first `a` states are used;
+            `1` is the one-step-ahead model of receding-horizon play.
+    """
 
     scenario: AbstractScenario
     solver: SemismoothNewton
-    inv_variance: Float[Array, " k"]
+    segment: int | None = eqx.field(default=None, static=True)
+
+    def __check_init__(self):
+        if self.segment is not None and (
+            not isinstance(self.segment, int) or isinstance(self.segment, bool) or self.segment < 1
+        ):
+            raise ValueError(
+                f"GameObservationModel: segment must be None or an integer >= 1, got "
+                f"{self.segment!r}"
+            )
 
     @property
     def game(self) -> TrajectoryGame:
         return self.scenario.game()
 
-    def predict(self, batch: Batch, theta: Float[Array, "B d"]):
-        """Predicted raw observations `(B, k)` and the batched `GameSolution`."""
-        params = jax.vmap(self.scenario.with_hidden)(batch.known, theta)
+    def segments(self, window: int) -> int:
+        """Number of segments `S` of a window of `window` steps."""
+        if self.segment is None or self.segment >= window:
+            return 1
+        return math.ceil(window / self.segment)
+
+    def predict(self, batch: Batch, theta: Float[Array, "B K d"]) -> Prediction:
+        """Predicted raw observations of the batch's windows under each of the `K`
+        parameter vectors `theta[:, j]` `(B, K, d)` (all `B K S` solves in one batch)."""
+        b, n_seg, nx = batch.initial_states.shape
+        n_k = theta.shape[1]
+        window = self.scenario.horizon
+        if n_seg != self.segments(window):
+            raise ValueError(
+                f"predict: the batch has {n_seg} segment start(s) per window, segments of "
+                f"{self.segment} steps over a window of {window} need {self.segments(window)}"
+            )
+        if batch.warm_starts.shape[:3] != (b, n_k, n_seg):
+            raise ValueError(
+                f"predict: warm starts {batch.warm_starts.shape} for {b} windows, {n_k} "
+                f"parameter vectors each and {n_seg} segments"
+            )
+        steps = window if n_seg == 1 else self.segment
+        known = jnp.repeat(batch.known, n_k, axis=0)
+        params = jax.vmap(self.scenario.with_hidden)(known, theta.reshape(b * n_k, -1))
+        params = jax.tree_util.tree_map(lambda p: jnp.repeat(p, n_seg, axis=0), params)
+        x0 = jnp.broadcast_to(batch.initial_states[:, None], (b, n_k, n_seg, nx))
         sol = solve_games(
             self.game,
-            batch.initial_states,
+            x0.reshape(b * n_k * n_seg, nx),
             params,
-            warm_starts=batch.warm_starts,
+            warm_starts=batch.warm_starts.reshape(b * n_k * n_seg, -1),
             solver=self.solver,
             accept=self.scenario.admissible,
         )
-        states = jnp.concatenate(sol.states, axis=-1)[:, 1:]  # (B, T, nx): x_1 .. x_T
-        y_hat = jax.vmap(self.scenario.observe)(states).reshape(states.shape[0], -1)
-        return y_hat, sol
+        # Segment s predicts x_{s a + 1} .. x_{s a + a}: states 1..a of its plan.
+        states = jnp.concatenate(sol.states, axis=-1)[:, 1 : 1 + steps]
+        states = states.reshape(b * n_k, n_seg * steps, -1)[:, :window]
+        y_hat = jax.vmap(self.scenario.observe)(states).reshape(b, n_k, -1)
+        return Prediction(
+            observations=y_hat,
+            converged=jnp.all(sol.converged.reshape(b, n_k, n_seg), axis=2),
+            iterations=jnp.sum(sol.iterations.reshape(b, n_k, n_seg), axis=2),
+            z=sol.mcp.z.reshape(b, n_k, n_seg, -1),
+        )
 
 
 class LossTerms(eqx.Module):
-    """Per-window terms of a batch's negative ELBO and the solver's report."""
+    """Per-window terms of a batch's negative ELBO and the solver's report:
+    `reconstruction` is `E_q[-log p(y | theta)]` and `kl` is `KL(q(c, z | y) || p(c, z))`
+    (with `K` components both are `q(c | y)`-weighted sums over the components)."""
 
     reconstruction: Float[Array, " B"]
     kl: Float[Array, " B"]
     used: Bool[Array, " B"]
     converged: Bool[Array, " B"]
     iterations: Array
-    z: Float[Array, "B nz"]
+    z: Float[Array, "B K S nz"]
+
+
+def gaussian_nll(
+    y: Float[Array, "B k"], y_hat: Float[Array, "B k"], noise: Float[Array, " k"]
+) -> Float[Array, " B"]:
+    """`0.5 sum(((y - y_hat) / noise)^2) + sum(log noise)` per row: the Gaussian negative
+    log-likelihood of `y` `(B, k)` around `y_hat` with standard deviations `noise` `(k,)`,
+    up to `0.5 k log(2 pi)`."""
+    return 0.5 * jnp.sum(((y - y_hat) / noise) ** 2, axis=1) + jnp.sum(jnp.log(noise))
 
 
 def negative_elbo(
@@ -94,29 +188,45 @@ def negative_elbo(
     observation_model: GameObservationModel,
     *,
     key: PRNGKeyArray,
-    kl_weight: float = 1.0,
+    kl_weight: float | Float[Array, ""] = 1.0,
 ) -> tuple[Float[Array, ""], LossTerms]:
-    """Mean negative ELBO over the windows whose solve converged (one reparameterised
-    sample each), and the per-window terms. Differentiable in `model`."""
+    """Mean negative ELBO over the windows whose solves converged, and the per-window
+    terms. Differentiable in `model` (its networks, prior weights and, when learned, its
+    observation noise). `kl_weight` scales the KL term (a warm-up).
+
+    One reparameterised sample of `z` per window and component; the `K` components are
+    summed exactly (enumerated, weighted by `q(c | y)`), so every term is
+    reparameterised and each window costs `K` predictions:
+
+        -ELBO = sum_c q(c|y) [E[-log p(y | decode(z_c, c))] + KL(q(z|y,c) || N(0, I))]
+                + KL(q(c | y) || softmax(prior_logits)).
+    """
     y = batch.observations
-    mean, std = jax.vmap(model.encode)(y)
+    log_w, mean, std = jax.vmap(model.encode)(y)  # (B, K), (B, K, L)
+    w = jnp.exp(log_w)
     eps = jax.random.normal(key, mean.shape, dtype=mean.dtype)
-    theta = jax.vmap(model.decode)(mean + std * eps)
-    y_hat, sol = observation_model.predict(batch, theta)
-    used = sol.converged & batch.valid
-    # Normalised error; zeroed where unused so that no NaN of a failed solve can leak
-    # into the gradient through the masked branch.
-    r = jnp.where(used[:, None], (y - y_hat) / model.obs_std, 0.0)
-    recon = 0.5 * jnp.sum(r**2 * observation_model.inv_variance, axis=1)
-    kl = jax.vmap(gaussian_kl)(mean, std)
+    comps = jnp.arange(model.components)
+    theta = jax.vmap(jax.vmap(model.decode))(mean + std * eps, jnp.broadcast_to(comps, w.shape))
+    pred = observation_model.predict(batch, theta)
+    used = jnp.all(pred.converged, axis=1) & batch.valid
+    # Replaced where unused so that no NaN of a failed solve can leak into the gradient
+    # through the masked branch.
+    y_hat = jnp.where(used[:, None, None], pred.observations, y[:, None])
+    nll = jax.vmap(
+        lambda yy, yh: gaussian_nll(jnp.broadcast_to(yy, yh.shape), yh, model.noise_std)
+    )(y, y_hat)  # (B, K)
+    recon = jnp.sum(w * nll, axis=1)
+    kl_z = jax.vmap(jax.vmap(gaussian_kl))(mean, std)  # (B, K)
+    log_prior = jax.nn.log_softmax(model.prior_logits)
+    kl = jnp.sum(w * (kl_z + log_w - log_prior), axis=1)
     per_window = jnp.where(used, recon + kl_weight * kl, 0.0)
     loss = jnp.sum(per_window) / jnp.maximum(jnp.sum(used), 1)
     terms = LossTerms(
         reconstruction=recon,
         kl=kl,
         used=used,
-        converged=sol.converged,
-        iterations=sol.iterations,
-        z=jax.lax.stop_gradient(sol.mcp.z),
+        converged=jnp.all(pred.converged, axis=1),
+        iterations=jnp.sum(pred.iterations, axis=1),
+        z=jax.lax.stop_gradient(pred.z),
     )
     return loss, terms

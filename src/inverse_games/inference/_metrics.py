@@ -133,3 +133,64 @@ def mixture_modes(samples: Float[Array, "n d"], mixture: GoalMixture) -> Mixture
         if len(part) > 1:
             stds[c] = part.std(axis=0, ddof=1)
     return MixtureModes(weights, means, stds)
+
+
+def mode_mean_errors(samples: Float[Array, "n d"], mixture: GoalMixture) -> np.ndarray:
+    """`(C,)` distance of each mode's sample mean from the true component's mean, in units
+    of that component's standard deviations (`sqrt(sum_i ((m_i - mu_i) / sigma_i)^2)`):
+    `<= 1` means the learned mode sits within one standard deviation of the true one.
+    NaN for a mode with no sample."""
+    modes = mixture_modes(samples, mixture)
+    mean, std = np.asarray(mixture.means), np.asarray(mixture.stds)
+    return np.sqrt(np.sum(((modes.means - mean) / std) ** 2, axis=1))
+
+
+class PriorReport(NamedTuple):
+    """A learned prior against the true one (`prior_report`).
+
+    Attributes:
+        energy_distance: between the learned and the true prior's samples.
+        mode_weights: `(C,)` the learned prior's mass per true component.
+        mode_means: `(C, d)` its mean per component.
+        mode_mean_error_std: `(C,)` `mode_mean_errors`.
+        mode_stds: `(C, d)` its standard deviation per component and axis.
+    """
+
+    energy_distance: float
+    mode_weights: np.ndarray
+    mode_means: np.ndarray
+    mode_mean_error_std: np.ndarray
+    mode_stds: np.ndarray
+
+
+def prior_report(
+    learned: Float[Array, "n d"], true: Float[Array, "m d"], mixture: GoalMixture
+) -> PriorReport:
+    """How close a learned prior's samples `learned` `(n, d)` are to the true prior
+    `mixture`, whose own samples are `true` `(m, d)`: by energy distance (where the shape
+    of each mode counts) and per mode by weight, location and spread. Likelihood-free:
+    nothing here depends on the model's likelihood."""
+    modes = mixture_modes(learned, mixture)
+    return PriorReport(
+        energy_distance=energy_distance(learned, true),
+        mode_weights=modes.weights,
+        mode_means=modes.means,
+        mode_mean_error_std=mode_mean_errors(learned, mixture),
+        mode_stds=modes.stds,
+    )
+
+
+def mean_rmse(
+    means: Float[Array, "N d"], truth: Float[Array, "N d"], mask: np.ndarray | None = None
+) -> float:
+    """Root mean squared Euclidean distance between posterior means `(N, d)` and the true
+    hidden parameters `(N, d)`, over the rows where `mask` holds (all by default)."""
+    means, truth = np.asarray(means, np.float64), np.asarray(truth, np.float64)
+    if means.shape != truth.shape or means.ndim != 2:
+        raise ValueError(f"mean_rmse: means {means.shape} and truth {truth.shape} must be (N, d)")
+    mask = np.ones(len(means), bool) if mask is None else np.asarray(mask, bool)
+    if mask.shape != (len(means),):
+        raise ValueError(f"mean_rmse: mask {mask.shape} for {len(means)} rows")
+    if not mask.any():
+        return float("nan")
+    return float(np.sqrt(np.mean(np.sum((means[mask] - truth[mask]) ** 2, axis=1))))

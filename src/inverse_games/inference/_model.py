@@ -18,7 +18,8 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, PRNGKeyArray
+import numpy as np
+from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._config import VAEConfig
 
@@ -42,27 +43,48 @@ class MLP(eqx.Module):
 
 
 class StructuredVAE(eqx.Module):
-    """Encoder, decoder and the observation normaliser of a structured VAE.
+    """Encoder, decoder, latent prior and the observation normaliser of a structured VAE.
+
+    The latent is a component `c` of `K` (`config.components`) and a Gaussian `z`:
+    prior `c ~ Categorical(softmax(prior_logits))`, `z ~ N(0, I)`, and
+    `theta = decode(z, c)`. With `K = 1` this is the paper's model (`z ~ N(0, I)`). Why
+    `K > 1`: a continuous decoder maps the connected Gaussian to a connected set, so one
+    Gaussian latent cannot give two separate modes (a left turn and going straight):
+    some mass always lies on a bridge between them. With a component per mode the
+    decoder maps each component to its own mode, and the prior's mode weights are
+    learned (`prior_weights`).
 
     Attributes:
-        encoder: MLP `(obs_dim,) -> (2 latent_dim,)`: mean and pre-softplus scale.
-        decoder: MLP `(latent_dim,) -> (d,)`, squashed by tanh into `[lower, upper]`.
+        encoder: MLP `(obs_dim,) -> (K (2 L + 1),)`: per component the mean and
+            pre-softplus scale of `q(z | y, c)`, and the logit of `q(c | y)`.
+        decoder: MLP `(L + K,) -> (d,)` (input `z` and the one-hot `c`; `(L,)` for
+            `K = 1`), squashed by tanh into `[lower, upper]`.
+        prior_logits: `(K,)` log weights of the prior's components (learned).
         obs_mean, obs_std: `(obs_dim,)` z-normalisation of observation windows (training
             windows' mean and standard deviation + 1e-5).
         lower, upper: `(d,)` the scenario's box of hidden parameters (its units).
-        latent_dim, min_scale: sizes (static).
+        log_noise: `(k,)` log standard deviation of the likelihood's observation noise,
+            per observation dimension, in the observation's units (`noise_std`).
+        latent_dim, components, min_scale: sizes (static).
+        learn_noise: whether `log_noise` is trained (static); `min_noise` is then a
+            floor added to it.
 
     Acts on one observation; `jax.vmap` for batches.
     """
 
     encoder: MLP
     decoder: MLP
+    prior_logits: Float[Array, " K"]
     obs_mean: Float[Array, " k"]
     obs_std: Float[Array, " k"]
     lower: Float[Array, " d"]
     upper: Float[Array, " d"]
+    log_noise: Float[Array, " k"]
     latent_dim: int = eqx.field(static=True)
+    components: int = eqx.field(static=True)
     min_scale: float = eqx.field(static=True)
+    learn_noise: bool = eqx.field(static=True)
+    min_noise: float = eqx.field(static=True)
 
     def __init__(
         self,
@@ -72,7 +94,12 @@ class StructuredVAE(eqx.Module):
         box: tuple[tuple[float, ...], tuple[float, ...]],
         *,
         key: PRNGKeyArray,
+        noise: Float[Array, " k"] | float | None = None,
     ):
+        """`noise`: the likelihood's observation noise (standard deviation per dimension,
+        or one for all, in the observation's units); its initial value when
+        `config.likelihood == "learned"`. Default: `initial_noise(config, 0, obs_std)`
+        (the configured noise, or the authors' `obs_std * sqrt(likelihood_variance)`)."""
         obs_mean, obs_std = jnp.asarray(obs_mean), jnp.asarray(obs_std)
         if obs_mean.ndim != 1 or obs_mean.shape != obs_std.shape:
             raise ValueError(
@@ -83,14 +110,28 @@ class StructuredVAE(eqx.Module):
         if lower.ndim != 1 or lower.shape != upper.shape or not bool(jnp.all(lower < upper)):
             raise ValueError(f"StructuredVAE: hidden box must have lower < upper, got {box}")
         k_enc, k_dec = jax.random.split(key)
-        self.encoder = MLP(
-            obs_mean.shape[0], 2 * config.latent_dim, config.encoder_widths, key=k_enc
-        )
-        self.decoder = MLP(config.latent_dim, lower.shape[0], config.decoder_widths, key=k_dec)
+        n_c, n_l = config.components, config.latent_dim
+        width = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
+        self.encoder = MLP(obs_mean.shape[0], width, config.encoder_widths, key=k_enc)
+        inputs = n_l + (n_c if n_c > 1 else 0)
+        self.decoder = MLP(inputs, lower.shape[0], config.decoder_widths, key=k_dec)
+        self.prior_logits = jnp.zeros((n_c,), obs_mean.dtype)
         self.obs_mean, self.obs_std = obs_mean, obs_std
         self.lower, self.upper = lower, upper
-        self.latent_dim = config.latent_dim
+        self.latent_dim = n_l
+        self.components = n_c
         self.min_scale = config.min_scale
+        self.learn_noise = config.likelihood == "learned"
+        self.min_noise = config.min_noise if self.learn_noise else 0.0
+        if noise is None:
+            noise = initial_noise(config, 0.0, obs_std)
+        noise = jnp.broadcast_to(jnp.asarray(noise, obs_std.dtype), obs_std.shape)
+        if not bool(jnp.all(noise > self.min_noise)):
+            raise ValueError(
+                f"StructuredVAE: the observation noise must exceed the floor min_noise = "
+                f"{self.min_noise} in every dimension, got min {float(jnp.min(noise))}"
+            )
+        self.log_noise = jnp.log(noise - self.min_noise)
 
     @property
     def obs_dim(self) -> int:
@@ -99,6 +140,18 @@ class StructuredVAE(eqx.Module):
     @property
     def hidden_dim(self) -> int:
         return self.lower.shape[0]
+
+    @property
+    def noise_std(self) -> Float[Array, " k"]:
+        """`(k,)` the likelihood's observation-noise standard deviations (observation
+        units); constant unless learned (then `min_noise + exp(log_noise)`)."""
+        noise = self.min_noise + jnp.exp(self.log_noise)
+        return noise if self.learn_noise else jax.lax.stop_gradient(noise)
+
+    @property
+    def prior_weights(self) -> Float[Array, " K"]:
+        """`(K,)` the prior's component weights."""
+        return jax.nn.softmax(self.prior_logits)
 
     def astype(self, dtype) -> StructuredVAE:
         """A copy with every floating array in `dtype`. `model.astype(jnp.float32)` is the
@@ -113,16 +166,36 @@ class StructuredVAE(eqx.Module):
         """Observation in z-normalised units."""
         return (y - self.obs_mean) / self.obs_std
 
-    def encode(self, y: Float[Array, " k"]) -> tuple[Float[Array, " L"], Float[Array, " L"]]:
-        """Mean and standard deviation of `q(z | y)` for a raw observation window `y`."""
+    def encode(
+        self, y: Float[Array, " k"]
+    ) -> tuple[Float[Array, " K"], Float[Array, "K L"], Float[Array, "K L"]]:
+        """`q(c, z | y)` for a raw observation window `y`: the log-probabilities `(K,)` of
+        the components, and per component the mean and standard deviation `(K, L)` of
+        the Gaussian `q(z | y, c)`."""
         out = self.encoder(self.normalise(y))
-        mean, pre = out[: self.latent_dim], out[self.latent_dim :]
-        return mean, jax.nn.softplus(pre) + self.min_scale
+        n_c, n_l = self.components, self.latent_dim
+        gauss = out[: n_c * 2 * n_l].reshape(n_c, 2, n_l)
+        logits = out[n_c * 2 * n_l :] if n_c > 1 else jnp.zeros((1,), out.dtype)
+        std = jax.nn.softplus(gauss[:, 1]) + self.min_scale
+        return jax.nn.log_softmax(logits), gauss[:, 0], std
 
-    def decode(self, z: Float[Array, " L"]) -> Float[Array, " d"]:
-        """Hidden game parameters in the scenario's units, inside `[lower, upper]`."""
-        a = jnp.tanh(self.decoder(z))
+    def decode(self, z: Float[Array, " L"], c: Int[Array, ""] | int = 0) -> Float[Array, " d"]:
+        """Hidden game parameters of latent `z` in component `c`, in the scenario's units,
+        inside `[lower, upper]`."""
+        x = z
+        if self.components > 1:
+            x = jnp.concatenate([z, jax.nn.one_hot(c, self.components, dtype=z.dtype)])
+        a = jnp.tanh(self.decoder(x))
         return self.lower + (self.upper - self.lower) * 0.5 * (a + 1.0)
+
+    def _sample(self, log_w, means, stds, n, key):
+        k_c, k_z = jax.random.split(key)
+        if self.components > 1:
+            c = jax.random.categorical(k_c, log_w, shape=(n,))
+        else:
+            c = jnp.zeros((n,), jnp.int32)
+        eps = jax.random.normal(k_z, (n, self.latent_dim), dtype=means.dtype)
+        return jax.vmap(self.decode)(means[c] + stds[c] * eps, c)
 
     def sample_posterior(
         self, observation: Float[Array, " k"], n: int, *, key: PRNGKeyArray
@@ -135,15 +208,35 @@ class StructuredVAE(eqx.Module):
                 f"sample_posterior: observation has shape {observation.shape}, the model "
                 f"reads windows of ({self.obs_dim},)"
             )
-        mean, std = self.encode(observation)
-        eps = jax.random.normal(key, (n, self.latent_dim), dtype=mean.dtype)
-        return jax.vmap(self.decode)(mean + std * eps)
+        return self._sample(*self.encode(observation), n, key)
 
     def sample_prior(self, n: int, *, key: PRNGKeyArray) -> Float[Array, "n d"]:
-        """`n` samples of the learned prior over hidden parameters: `decode(z)`,
-        `z ~ N(0, I)`."""
-        eps = jax.random.normal(key, (n, self.latent_dim), dtype=self.obs_mean.dtype)
-        return jax.vmap(self.decode)(eps)
+        """`n` samples of the learned prior over hidden parameters: `decode(z, c)`, with
+        `c` drawn by `prior_weights` and `z ~ N(0, I)`."""
+        dtype = self.obs_mean.dtype
+        zeros = jnp.zeros((self.components, self.latent_dim), dtype)
+        return self._sample(jax.nn.log_softmax(self.prior_logits), zeros, zeros + 1, n, key)
+
+
+def initial_noise(model_config: VAEConfig, dataset_noise: float, obs_std) -> np.ndarray:
+    """`(k,)` the likelihood's observation noise (its start when learned), in the
+    observation's units, from the configuration and the dataset's recorded noise
+    (`VAEConfig.likelihood`)."""
+    obs_std = np.asarray(obs_std, dtype=np.float64)
+    if model_config.likelihood == "authors":
+        return obs_std * np.sqrt(model_config.likelihood_variance)
+    noise = model_config.likelihood_noise
+    if noise is None and dataset_noise > 0:
+        noise = dataset_noise
+    if noise is None:
+        if model_config.likelihood == "noise":
+            raise ValueError(
+                "[model] likelihood = 'noise' takes the dataset's observation noise, and "
+                "this dataset has none (generated without --noise); set [model] "
+                "likelihood_noise, or generate the data with --noise"
+            )
+        return np.maximum(0.1 * obs_std, 2 * model_config.min_noise)
+    return np.full(obs_std.shape, float(noise))
 
 
 def gaussian_kl(mean: Float[Array, " L"], std: Float[Array, " L"]) -> Float[Array, ""]:

@@ -3,10 +3,11 @@
 For one window (raw observation `y`, initial state `x0`, known parameters) the posterior
 over the hidden parameter `theta` `(d,)` is
 
-    p(theta | y)  ∝  p(theta) exp(-0.5 sum(((y - y_hat(theta)) / std_train)^2 / v)),
+    p(theta | y)  ∝  p(theta) exp(-0.5 sum(((y - y_hat(theta)) / sigma)^2)),
 
-with `y_hat(theta)` the observed equilibrium (`GameObservationModel.predict`), the very
-likelihood the VAE is trained with (`negative_elbo`, same dropped constant), and `p` the
+with `y_hat(theta)` the predicted observation (`GameObservationModel.predict`) and `sigma`
+the model's observation noise (`StructuredVAE.noise_std`): the very likelihood the VAE is
+trained with (`negative_elbo`, same dropped constants), and `p` the
 scenario's true prior (`hidden_prior`, a `GoalMixture`). For `d = 1` or `2` it is computed
 by brute force on a regular grid of cell centres over the prior's box, one game solve per
 cell: the only approximation is the grid (the density is taken constant on each cell).
@@ -19,7 +20,9 @@ equilibrium in the previous column; in 1-D the grid is cut into strided chunks (
 holds points `c, c + C, c + 2C, ...`) so that each member's predecessor is again its grid
 neighbour. The first column or chunk starts from zeros. Every batched solve has the same
 width (padded) and is one `eqx.filter_jit` call: one compilation per width (and scenario),
-whatever the grid's length or the window.
+whatever the grid's length or the window. An `active` mask leaves cells out (their
+log-likelihood is `-inf`): in 2-D a column solves only its active cells, packed in row
+order (member `j` is then the column's `j`-th active cell, near the previous column's).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
 from ..scenarios import GoalMixture
 from ._elbo import Batch, GameObservationModel
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 class ReferenceCacheError(ValueError):
@@ -71,22 +74,37 @@ def grid_points(box, size: int | Sequence[int]) -> tuple[Float[np.ndarray, "G d"
 
 
 # ---- likelihood on the grid ----------------------------------------------------------------
-def _solve_order(shape: tuple[int, ...], width: int | None) -> np.ndarray:
+def _solve_order(
+    shape: tuple[int, ...], width: int | None, active: np.ndarray | None = None
+) -> np.ndarray:
     """`(C, W)` flat grid indices of each batched solve (`G` marks padding); row `c + 1`'s
-    member `j` is the grid neighbour of row `c`'s member `j`."""
+    member `j` is the grid neighbour of row `c`'s member `j`. `active` `(G,)`: the cells
+    to solve (2-D: each column's active cells packed; columns without any are left out)."""
     n = math.prod(shape)
     if len(shape) == 2:
-        return np.arange(n).reshape(shape)
+        order = np.arange(n).reshape(shape)
+        if active is None:
+            return order
+        mask = np.asarray(active, bool).reshape(shape)
+        cols = [order[i][mask[i]] for i in range(shape[0]) if mask[i].any()]
+        if not cols:
+            return np.zeros((0, 1), int)
+        wide = max(len(c) for c in cols)
+        return np.stack([np.concatenate([c, np.full(wide - len(c), n)]) for c in cols])
     width = min(n, 32) if width is None else int(width)
     calls = -(-n // width)
     order = np.arange(width)[None, :] * calls + np.arange(calls)[:, None]
-    return np.where(order < n, order, n)
+    order = np.where(order < n, order, n)
+    if active is not None:
+        order = np.where(np.append(np.asarray(active, bool), False)[order], order, n)
+        order = order[(order < n).any(axis=1)]
+    return order
 
 
 @eqx.filter_jit
-def _column(observation_model, obs_std, y, x0, known, theta, warm):
-    """One batched solve of the grid points `theta` `(W, d)` from `warm` `(W, n_z)`: the
-    log-likelihoods `(W,)` (`-inf` where it failed), convergence `(W,)` and the next
+def _column(observation_model, noise, y, x0, known, theta, warm):
+    """One batched solve of the grid points `theta` `(W, d)` from `warm` `(W, 1, S, n_z)`:
+    the log-likelihoods `(W,)` (`-inf` where it failed), convergence `(W,)` and the next
     column's warm starts (a failed member passes its own warm start on)."""
     width = theta.shape[0]
 
@@ -94,61 +112,72 @@ def _column(observation_model, obs_std, y, x0, known, theta, warm):
         return jnp.broadcast_to(a, (width, *a.shape))
 
     batch = Batch(rows(y), rows(x0), rows(known), warm, jnp.ones((width,), bool))
-    y_hat, sol = observation_model.predict(batch, theta)
-    ok = sol.converged & jnp.all(jnp.isfinite(y_hat), axis=1)
-    r = jnp.where(ok[:, None], (y - y_hat) / obs_std, 0.0)
-    ll = -0.5 * jnp.sum(r**2 * observation_model.inv_variance, axis=1)
-    return jnp.where(ok, ll, -jnp.inf), ok, jnp.where(ok[:, None], sol.mcp.z, warm)
+    pred = observation_model.predict(batch, theta[:, None])
+    y_hat, z = pred.observations[:, 0], pred.z
+    ok = pred.converged[:, 0] & jnp.all(jnp.isfinite(y_hat), axis=1)
+    r = jnp.where(ok[:, None], (y - y_hat) / noise, 0.0)
+    ll = -0.5 * jnp.sum(r**2, axis=1)
+    return jnp.where(ok, ll, -jnp.inf), ok, jnp.where(ok[:, None, None, None], z, warm)
 
 
 def grid_log_likelihood(
     observation_model: GameObservationModel,
-    obs_std: Float[Array, " k"],
+    noise: Float[Array, " k"],
     observation: Float[Array, " k"],
-    initial_state: Float[Array, " nx"],
+    initial_states: Float[Array, "S nx"],
     known: Float[Array, " P"],
     points: Float[Array, "G d"],
     shape: Sequence[int],
     *,
     width: int | None = None,
+    active: Float[np.ndarray, " G"] | None = None,
 ) -> tuple[Float[np.ndarray, " G"], int]:
     """Log-likelihood of one window at every grid point, and how many solves failed.
 
     Args:
-        observation_model: the game-informed likelihood (scenario, solver, `1 / v`).
-        obs_std: `(k,)` the normaliser's standard deviations (the model's `obs_std`).
-        observation, initial_state, known: the window (`(k,)`, `(nx,)`, `(P,)`).
+        observation_model: the game-informed prediction (scenario, solver, segments).
+        noise: `(k,)` the likelihood's observation noise (the model's `noise_std`).
+        observation, initial_states, known: the window (`(k,)`; `(S, nx)` its segments'
+            true initial states, or `(nx,)` for one segment; `(P,)`).
         points, shape: the grid of `grid_points` (`(G, d)`, axis-0-major) and its size
             per axis (`(s,)` or `(s0, s1)`, `prod = G`).
         width: 1-D only, the batch width of every solve (default `min(G, 32)`); in 2-D
-            it is the column length `s1`.
+            it is the column length `s1` (or its largest count of active cells).
+        active: `(G,)` booleans, the cells to solve (default all); the others get
+            `-inf`. For a prior with negligible mass there (`reference_posteriors`).
 
     Returns:
-        `(G,)` values `-0.5 sum(((y - y_hat) / obs_std)^2 inv_variance)` (`-inf` where the
-        solve did not converge or predicted non-finite observations) and their count.
+        `(G,)` values `-0.5 sum(((y - y_hat) / noise)^2)` (`-inf` where the solve did not
+        converge, predicted non-finite observations, or the cell is not active) and the
+        count of failed solves.
     """
     shape = tuple(int(s) for s in shape)
     points = np.asarray(points, dtype=np.float64)
     if points.shape != (math.prod(shape), len(shape)):
         raise ValueError(f"grid_log_likelihood: points {points.shape} do not match {shape}")
+    if active is not None and np.shape(active) != (len(points),):
+        raise ValueError(f"grid_log_likelihood: active {np.shape(active)} for {len(points)} cells")
     dtype = jnp.result_type(float)
-    order = _solve_order(shape, width)
+    order = _solve_order(shape, width, active)
     padded = np.concatenate([points, points[-1:]])  # padding repeats the last point
-    y, x0, kn = (jnp.asarray(a, dtype) for a in (observation, initial_state, known))
+    y, x0, kn = (jnp.asarray(a, dtype) for a in (observation, initial_states, known))
+    x0 = x0[None] if x0.ndim == 1 else x0
     scenario = observation_model.scenario
     n_z = observation_model.game.mcp_size(dtype, scenario.with_hidden(kn, padded[0]))
-    warm = jnp.zeros((order.shape[1], n_z), dtype)
-    obs_std = jnp.asarray(obs_std, dtype)
+    warm = jnp.zeros((order.shape[1], 1, x0.shape[0], n_z), dtype)
+    noise = jnp.asarray(noise, dtype)
     lls, oks = [], []
     for idx in order:  # no host sync inside the loop: the calls queue up on the device
         ll_c, ok_c, warm = _column(
-            observation_model, obs_std, y, x0, kn, jnp.asarray(padded[idx]), warm
+            observation_model, noise, y, x0, kn, jnp.asarray(padded[idx]), warm
         )
         lls.append(ll_c)
         oks.append(ok_c)
+    out = np.full(len(points), -np.inf)
+    if not lls:
+        return out, 0
     ll, ok = np.asarray(jnp.stack(lls)), np.asarray(jnp.stack(oks))
     flat, valid = order.ravel(), order.ravel() < len(points)
-    out = np.full(len(points), -np.inf)
     out[flat[valid]] = ll.ravel()[valid]
     return out, int(np.sum(~ok.ravel()[valid]))
 

@@ -75,7 +75,7 @@ def _digest(*arrays) -> str:
     return h.hexdigest()
 
 
-def _fingerprint(observation_model, obs_std, windows, box, shape) -> dict:
+def _fingerprint(observation_model, noise, windows, box, shape, active) -> dict:
     from ..data import scenario_config
 
     solver = observation_model.solver
@@ -87,10 +87,11 @@ def _fingerprint(observation_model, obs_std, windows, box, shape) -> dict:
         "box": [[float(v) for v in b] for b in box],
         "scenario": scenario_config(observation_model.scenario),
         "solver": {k: v for k, v in fields.items() if isinstance(v, int | float | str | None)},
-        "inv_variance_sha256": _digest(observation_model.inv_variance),
-        "obs_std_sha256": _digest(obs_std),
+        "segment": observation_model.segment,
+        "noise_sha256": _digest(noise),
+        "active_sha256": _digest(active),
         "windows": len(windows),
-        "windows_sha256": _digest(windows.observations, windows.initial_states, windows.known),
+        "windows_sha256": _digest(windows.observations, windows.states, windows.known),
     }
     return json.loads(json.dumps(fp))  # tuples -> lists, as read back
 
@@ -130,11 +131,12 @@ def _save_cache(path: Path, fingerprint: dict, points, ll, failed, done: int) ->
 
 def reference_posteriors(
     observation_model: GameObservationModel,
-    obs_std: Float[Array, " k"],
+    noise: Float[Array, " k"],
     windows,
     mixture: GoalMixture,
     *,
     size: int | Sequence[int] = 64,
+    prior_cutoff: float | None = None,
     cache: str | Path | None = None,
     save_every: int = 10,
     width: int | None = None,
@@ -143,15 +145,21 @@ def reference_posteriors(
     """Grid reference posteriors of every window (`grid_log_likelihood` per window).
 
     Args:
-        observation_model, obs_std: the likelihood, as in `grid_log_likelihood`.
-        windows: a `Windows` (its `observations`, `initial_states`, `known`; `N` rows).
+        observation_model, noise: the likelihood, as in `grid_log_likelihood`.
+        windows: a `Windows` (its `observations`, `states`, `known`; `N` rows).
         mixture: the true prior; the grid covers its `box` with `size` cells per axis.
+        prior_cutoff: if set, cells whose prior density is below `exp(-prior_cutoff)`
+            times its largest are not solved (posterior mass 0 there): for a prior of
+            narrow modes in a large box. `30` drops cells whose prior is below 1e-13 of
+            the peak; for a Gaussian mode that is beyond 7.7 of its standard deviations,
+            where a posterior could only put mass if the likelihood favoured it by more
+            than 30 nats over the mode. Default: every cell.
         cache: an `.npz` file holding the log-likelihoods computed so far, rewritten
             atomically every `save_every` windows and when the loop stops (also by an
             exception or Ctrl-C), so a later call resumes at the first missing window and
             a finished one recomputes nothing. Its fingerprint (grid, box, scenario
-            configuration, solver settings, hashes of `inv_variance`, `obs_std` and the
-            windows' arrays) must match: a cache of other settings is refused with
+            configuration, solver settings, segments, hashes of the noise, the active
+            cells and the windows' arrays) must match: a cache of other settings is refused with
             `ReferenceCacheError` rather than overwritten (it may hold hours of solves).
             The prior is not part of it: it only enters through `log_prior`.
         width: 1-D grids only, the batch width (`grid_log_likelihood`).
@@ -165,26 +173,34 @@ def reference_posteriors(
 
     points, widths, shape = _grid(mixture.box, size)
     n, g = len(windows), len(points)
+    log_prior = np.asarray(log_prior_density(mixture, points))
+    active = np.ones(g, bool)
+    if prior_cutoff is not None:
+        active = log_prior >= np.max(log_prior) - float(prior_cutoff)
     ll, failed, done = np.full((n, g), np.nan), np.zeros(n, dtype=np.int64), 0
     fingerprint = path = None
     if cache is not None:
         path = Path(cache)
-        fingerprint = _fingerprint(observation_model, obs_std, windows, mixture.box, shape)
+        fingerprint = _fingerprint(
+            observation_model, noise, windows, mixture.box, shape, active.astype(float)
+        )
         if path.exists():
             ll, failed, done = _load_cache(path, fingerprint, n, g)
     saved = done
+    anchors = windows.anchors(observation_model.segment, observation_model.scenario.horizon)
     bar = tqdm(total=n, initial=done, disable=not progress, desc="reference", unit="window")
     try:
         for i in range(done, n):
             ll[i], failed[i] = grid_log_likelihood(
                 observation_model,
-                obs_std,
+                noise,
                 windows.observations[i],
-                windows.initial_states[i],
+                anchors[i],
                 windows.known[i],
                 points,
                 shape,
                 width=width,
+                active=None if prior_cutoff is None else active,
             )
             done = i + 1
             bar.update()
@@ -195,5 +211,4 @@ def reference_posteriors(
         bar.close()
         if path is not None and done > saved:
             _save_cache(path, fingerprint, points, ll, failed, done)
-    log_prior = np.asarray(log_prior_density(mixture, points))
     return ReferencePosteriors(points, widths, shape, ll, log_prior, failed)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -11,7 +13,7 @@ from ..data import DatasetError, scenario_from_config
 from ..scenarios import AbstractScenario
 from ._checkpoint import RunError, read_leaves, read_run
 from ._config import TrainConfig, VAEConfig, config_from_dict
-from ._model import StructuredVAE
+from ._model import StructuredVAE, initial_noise
 
 
 class TrainedRun:
@@ -52,6 +54,7 @@ def model_template(scenario: AbstractScenario, config: VAEConfig, obs_dim: int) 
         jnp.ones((obs_dim,), dtype),
         scenario.hidden_box,
         key=jax.random.PRNGKey(0),
+        noise=1.0,
     )
 
 
@@ -68,7 +71,8 @@ def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
         scenario = scenario_from_config(info["scenario"])
     except DatasetError as err:
         raise RunError(f"{folder / 'run.json'}: {err}") from None
-    model_config, train_config = config_from_dict(info["config"], source=str(folder / "run.json"))
+    config = upgraded_config(info)
+    model_config, train_config = config_from_dict(config, source=str(folder / "run.json"))
     if "model" not in info:
         raise RunError(f"{folder}: no model yet (training has not finished an epoch)")
     like = model_template(scenario, model_config, int(info["sizes"]["obs_dim"]))
@@ -81,8 +85,45 @@ def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
                 "models of every epoch are kept with [train] keep_models = true)"
             )
         entry = {"file": f"models/model-{epoch:05d}.eqx", "sha256": done[epoch]["model_sha256"]}
-    model = read_leaves(folder / entry["file"], like, digest=entry["sha256"], what="model")
+    model = _read_model(
+        folder / entry["file"], like, entry["sha256"], info["version"], model_config
+    )
     return TrainedRun(folder, info, scenario, model, model_config, train_config)
+
+
+def upgraded_config(info: dict) -> dict:
+    """The configuration of a run as this version reads it: a version-1 run (before
+    latent mixtures, segmented predictions and the likelihood setting) had one Gaussian
+    latent, one open-loop solve per window, and the authors' likelihood unless it set
+    `likelihood_noise`."""
+    config = json.loads(json.dumps(info["config"]))
+    if info.get("version") == 1:
+        model = config.setdefault("model", {})
+        model.setdefault("components", 1)
+        model.setdefault("prediction_segment", None)
+        noise = model.get("likelihood_noise")
+        model.setdefault("likelihood", "authors" if noise is None else "noise")
+    return config
+
+
+def _read_model(
+    path: Path, like: StructuredVAE, digest: str, version: int, config
+) -> StructuredVAE:
+    if version != 1:
+        return read_leaves(path, like, digest=digest, what="model")
+    # Version 1 stored (encoder, decoder, obs_mean, obs_std, lower, upper); its noise
+    # followed from the configuration.
+    old = read_leaves(
+        path,
+        (like.encoder, like.decoder, like.obs_mean, like.obs_std, like.lower, like.upper),
+        digest=digest,
+        what="model",
+    )
+    model = eqx.tree_at(
+        lambda m: (m.encoder, m.decoder, m.obs_mean, m.obs_std, m.lower, m.upper), like, old
+    )
+    noise = jnp.asarray(initial_noise(config, 0.0, model.obs_std), model.obs_std.dtype)
+    return eqx.tree_at(lambda m: m.log_noise, model, jnp.log(noise))
 
 
 PRETRAINED = ("intersection",)

@@ -42,13 +42,20 @@ from ._checkpoint import (
 from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
 from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
 from ._elbo import Batch, GameObservationModel, negative_elbo
-from ._model import StructuredVAE
+from ._model import StructuredVAE, initial_noise
 
 _SUMS = ("loss", "reconstruction", "kl", "used", "failed", "valid", "iterations")
 
 
+def _nets(model: StructuredVAE) -> tuple:
+    """The trained parts: both networks, the prior's component weights and the
+    observation noise (whose gradient is zero unless it is learned,
+    `StructuredVAE.noise_std`)."""
+    return (model.encoder, model.decoder, model.prior_logits, model.log_noise)
+
+
 def _replace_nets(model: StructuredVAE, nets) -> StructuredVAE:
-    return eqx.tree_at(lambda m: (m.encoder, m.decoder), model, nets)
+    return eqx.tree_at(_nets, model, nets)
 
 
 def _loss(nets, model, batch, observation_model, key, kl_weight):
@@ -59,10 +66,10 @@ def _loss(nets, model, batch, observation_model, key, kl_weight):
 
 @eqx.filter_jit
 def _train_step(model, opt_state, batch, key, lr, observation_model, optimizer, kl_weight):
-    # Only the networks are trained: the normaliser and the box are data. The learning
-    # rate is an argument (the schedule is evaluated on the host), so that one compiled
-    # step serves every schedule and run length.
-    nets = (model.encoder, model.decoder)
+    # Only the networks (and a learned noise) are trained: the normaliser and the box are
+    # data. The learning rate and the KL weight are arguments (schedules are evaluated on
+    # the host), so that one compiled step serves every schedule and run length.
+    nets = _nets(model)
     (loss, terms), grads = eqx.filter_value_and_grad(_loss, has_aux=True)(
         nets, model, batch, observation_model, key, kl_weight
     )
@@ -92,6 +99,15 @@ def build_optimizer(clip_value: float) -> optax.GradientTransformation:
     )
 
 
+def kl_weight(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
+    """The KL weight of global step `step` (0-based): `kl_weight`, reached linearly over
+    the first `kl_warmup_epochs` epochs."""
+    ramp = config.kl_warmup_epochs * steps_per_epoch
+    if ramp <= 0:
+        return config.kl_weight
+    return config.kl_weight * min(1.0, (step + 1) / ramp)
+
+
 def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
     """The learning rate of global step `step` (0-based): constant, or a cosine decay
     from `learning_rate` to `final_lr_fraction * learning_rate` over the run."""
@@ -103,24 +119,25 @@ def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float
     return config.learning_rate * ((1 - alpha) * 0.5 * (1 + math.cos(math.pi * t)) + alpha)
 
 
-def observation_model(scenario, model_config: VAEConfig, train_config: TrainConfig, obs_std):
-    """The likelihood of a run: variance from the config, solver with the training budget."""
-    if model_config.likelihood_noise is not None:
-        inv_var = (np.asarray(obs_std) / model_config.likelihood_noise) ** 2
-    else:
-        inv_var = np.full(np.shape(obs_std), 1.0 / model_config.likelihood_variance)
+def observation_model(
+    scenario, model_config: VAEConfig, train_config: TrainConfig
+) -> GameObservationModel:
+    """The prediction of a run: its segments, solved with the training budget."""
     solver = SemismoothNewton(max_iterations=train_config.solver_max_iterations)
-    return GameObservationModel(scenario, solver, jnp.asarray(inv_var))
+    return GameObservationModel(scenario, solver, segment=model_config.prediction_segment)
 
 
-def _batch(windows: Windows, idx: np.ndarray, cache: np.ndarray, size: int) -> Batch:
-    """A batch of exactly `size` rows (padding repeats row 0, marked invalid)."""
+def _batch(
+    windows: Windows, anchors: np.ndarray, idx: np.ndarray, cache: np.ndarray, size: int
+) -> Batch:
+    """A batch of exactly `size` rows (padding repeats row 0, marked invalid); `anchors`
+    `(N, S, nx)` are the windows' segment starts."""
     valid = np.zeros(size, bool)
     valid[: len(idx)] = True
     full = np.concatenate([idx, np.full(size - len(idx), idx[0], dtype=idx.dtype)])
     return Batch(
         observations=jnp.asarray(windows.observations[full]),
-        initial_states=jnp.asarray(windows.initial_states[full]),
+        initial_states=jnp.asarray(anchors[full]),
         known=jnp.asarray(windows.known[full]),
         warm_starts=jnp.asarray(cache[full]),
         valid=jnp.asarray(valid),
@@ -157,7 +174,10 @@ class _Setup(eqx.Module):
     train_config: TrainConfig
     train_windows: object
     val_windows: object
+    train_anchors: object
+    val_anchors: object
     n_z: int
+    dataset_noise: float
 
 
 def _setup(dataset: Dataset, model_config: VAEConfig, train_config: TrainConfig) -> _Setup:
@@ -179,14 +199,20 @@ def _setup(dataset: Dataset, model_config: VAEConfig, train_config: TrainConfig)
         jnp.asarray(train_w.known[0], dtype), jnp.asarray(train_w.truth[0], dtype)
     )
     n_z = scenario.game().mcp_size(dtype, params)
-    return _Setup(scenario, model_config, train_config, train_w, val_w, n_z)
+    window = int(dataset.manifest["window"])
+    segment = model_config.prediction_segment
+    anchors = [w.anchors(segment, window) for w in (train_w, val_w)]
+    noise = float(dataset.manifest.get("observation_noise", 0.0))
+    return _Setup(scenario, model_config, train_config, train_w, val_w, *anchors, n_z, noise)
 
 
 def _initial_model(setup: _Setup) -> StructuredVAE:
     obs = setup.train_windows.observations
     key = jax.random.fold_in(jax.random.PRNGKey(setup.train_config.seed), 0)
+    obs_std = obs.std(0) + 1e-5
+    noise = initial_noise(setup.model_config, setup.dataset_noise, obs_std)
     return StructuredVAE(
-        setup.model_config, obs.mean(0), obs.std(0) + 1e-5, setup.scenario.hidden_box, key=key
+        setup.model_config, obs.mean(0), obs_std, setup.scenario.hidden_box, key=key, noise=noise
     )
 
 
@@ -194,11 +220,12 @@ def fresh_state(setup: _Setup) -> tuple:
     """`(model, opt_state, train_cache, val_cache)` of a new run (zero caches)."""
     model = _initial_model(setup)
     optimizer = build_optimizer(setup.train_config.clip_value)
-    opt_state = optimizer.init(eqx.filter((model.encoder, model.decoder), eqx.is_inexact_array))
+    opt_state = optimizer.init(eqx.filter(_nets(model), eqx.is_inexact_array))
     dtype = jnp.result_type(float)
-    caches = (
-        jnp.zeros((len(setup.train_windows), setup.n_z), dtype),
-        jnp.zeros((len(setup.val_windows), setup.n_z), dtype),
+    k = setup.model_config.components
+    caches = tuple(
+        jnp.zeros((a.shape[0], k, a.shape[1], setup.n_z), dtype)
+        for a in (setup.train_anchors, setup.val_anchors)
     )
     return (model, opt_state, *caches)
 
@@ -224,6 +251,7 @@ def _fresh_run(dataset: Dataset, setup: _Setup) -> dict:
             "obs_dim": int(setup.train_windows.observations.shape[1]),
             "hidden_dim": len(setup.scenario.hidden_box[0]),
             "n_z": int(setup.n_z),
+            "segments": int(setup.train_anchors.shape[1]),
             "train_windows": len(setup.train_windows),
             "val_windows": len(setup.val_windows),
             "skipped_train_windows": setup.train_windows.skipped,
@@ -296,6 +324,11 @@ def train(
     resuming = (out / "run.json").is_file()
     if resuming:
         run = read_run(out)
+        if run["version"] != VERSION:
+            raise RunError(
+                f"{out}: a run of format version {run['version']} (an earlier release) can "
+                "be loaded for inference but not resumed; train into a new --out folder"
+            )
         saved_model, saved_train = config_from_dict(run["config"], source=str(out / "run.json"))
         model_config = saved_model if model_config is None else model_config
         train_config = saved_train if train_config is None else train_config
@@ -318,7 +351,7 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         run = _fresh_run(dataset, setup)
     train_cache, val_cache = (np.array(c) for c in caches)
-    obs_model = observation_model(setup.scenario, model_config, train_config, model.obs_std)
+    obs_model = observation_model(setup.scenario, model_config, train_config)
     base = jax.random.PRNGKey(train_config.seed)
     steps_done = 0
     best = min((h["val_loss"] for h in run["history"]), default=np.inf)
@@ -350,9 +383,17 @@ def train(
                     raise _StopRequested
                 step = run["step"]
                 idx = perm[step * train_config.batch_size : (step + 1) * train_config.batch_size]
-                batch, full = _batch(setup.train_windows, idx, train_cache, train_config.batch_size)
+                batch, full = _batch(
+                    setup.train_windows,
+                    setup.train_anchors,
+                    idx,
+                    train_cache,
+                    train_config.batch_size,
+                )
                 key = jax.random.fold_in(jax.random.fold_in(base, epoch + 1), step)
-                lr = learning_rate(train_config, steps_per_epoch, epoch * steps_per_epoch + step)
+                global_step = epoch * steps_per_epoch + step
+                lr = learning_rate(train_config, steps_per_epoch, global_step)
+                beta = kl_weight(train_config, steps_per_epoch, global_step)
                 model, opt_state, loss, terms = _train_step(
                     model,
                     opt_state,
@@ -361,7 +402,7 @@ def train(
                     jnp.asarray(lr, dtype),
                     obs_model,
                     optimizer,
-                    train_config.kl_weight,
+                    jnp.asarray(beta, dtype),
                 )
                 if not np.isfinite(float(loss)):
                     raise ValueError(
@@ -387,9 +428,15 @@ def train(
             vkey = jax.random.fold_in(base, 0)
             for b, start in enumerate(range(0, len(setup.val_windows), train_config.batch_size)):
                 idx = np.arange(start, min(start + train_config.batch_size, len(setup.val_windows)))
-                batch, _ = _batch(setup.val_windows, idx, val_cache, train_config.batch_size)
+                batch, _ = _batch(
+                    setup.val_windows, setup.val_anchors, idx, val_cache, train_config.batch_size
+                )
                 _, terms = _eval_step(
-                    model, batch, jax.random.fold_in(vkey, b), obs_model, train_config.kl_weight
+                    model,
+                    batch,
+                    jax.random.fold_in(vkey, b),
+                    obs_model,
+                    jnp.asarray(train_config.kl_weight, dtype),
                 )
                 conv = np.asarray(terms.converged)[: len(idx)]
                 val_cache[idx[conv]] = np.asarray(terms.z)[: len(idx)][conv]

@@ -11,7 +11,7 @@
 
 from ..scenarios import flat_params  # re-exported: where planners' users met it first
 from ._belief import BeliefCarry, BeliefModel, BeliefSettings, BPinE
-from ._kmeans import Clusters, kmeans
+from ._kmeans import Clusters, kmeans, medoids
 from ._mle import MaximumLikelihood, MLECarry, MLEConfig, window_loss
 from ._point import BMAP, StaticPrior
 from ._solver import PLAN_SOLVER
@@ -30,5 +30,6 @@ __all__ = [
     "StaticPrior",
     "flat_params",
     "kmeans",
+    "medoids",
     "window_loss",
 ]

@@ -38,7 +38,7 @@ from ..games import ContingencyGame, ContingencyParams, solve_games
 from ..scenarios import AbstractScenario, flat_params
 from ..simulation import AbstractPlanner, Belief, Plan
 from ..solver import SemismoothNewton
-from ._kmeans import kmeans
+from ._kmeans import kmeans, medoids
 from ._solver import PLAN_SOLVER
 
 
@@ -64,6 +64,9 @@ class BeliefSettings(eqx.Module):
             samples only make cluster means (their sampling noise is about 1e-2 of the
             goal box), and single precision halves the per-step cost of decoding 1000
             samples and clustering them, the larger part of a belief planner's step.
+        representative: a hypothesis's goal: `"mean"` (default, the paper's) of its
+            cluster, or `"medoid"` (`planning.medoids`), a sample of the cluster, which
+            lies on the distribution where a mean can fall between its modes.
         solver: options of the game solves (`PLAN_SOLVER`).
     """
 
@@ -72,6 +75,7 @@ class BeliefSettings(eqx.Module):
     kmeans_iterations: int = eqx.field(default=30, static=True)
     kmeans_restarts: int = eqx.field(default=2, static=True)
     sampling_dtype: Literal["float32", "model"] = eqx.field(default="float32", static=True)
+    representative: Literal["mean", "medoid"] = eqx.field(default="mean", static=True)
     solver: SemismoothNewton = PLAN_SOLVER
 
     def __check_init__(self):
@@ -88,6 +92,11 @@ class BeliefSettings(eqx.Module):
             raise ValueError(
                 "belief planner: sampling_dtype must be 'float32' or 'model', got "
                 f"{self.sampling_dtype!r}"
+            )
+        if self.representative not in ("mean", "medoid"):
+            raise ValueError(
+                "belief planner: representative must be 'mean' or 'medoid', got "
+                f"{self.representative!r}"
             )
 
 
@@ -135,7 +144,10 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
         )
         # Shares counted in the planner's precision (exact fractions of the samples).
         weights = jnp.bincount(c.labels, length=settings.hypotheses).astype(dtype)
-        return c.centres.astype(dtype), weights / points.shape[0]
+        centres = c.centres
+        if settings.representative == "medoid":
+            centres = medoids(points, c.labels, centres)
+        return centres.astype(dtype), weights / points.shape[0]
 
     centres, weights = jax.vmap(one)(samples, keys, previous)
     return _align(centres, weights, previous)

@@ -137,3 +137,30 @@ def kmeans(
     order = jnp.argsort(-weights, stable=True)
     rank = jnp.argsort(order)
     return Clusters(centres[order], weights[order], rank[labels], inertia)
+
+
+def medoids(
+    points: Float[Array, "n d"],
+    labels: Int[Array, " n"],
+    centres: Float[Array, "k d"],
+    candidates: int = 256,
+) -> Float[Array, "k d"]:
+    """Each cluster's medoid: the point of the cluster with the smallest sum of Euclidean
+    distances to the cluster's points, searched among the first `candidates` points (the
+    samples are in random order, so that is a random subset; all of them if `n` is
+    smaller). A cluster's mean can fall between two modes of the distribution, where no
+    point is; its medoid is one of its points. A cluster with no candidate keeps its
+    centre from `centres` `(k, d)`. Cost `candidates x n` distances."""
+    n, k = points.shape[0], centres.shape[0]
+    m = min(candidates, n)
+    cand, cand_labels = points[:m], labels[:m]
+    dist = jnp.sqrt(jnp.sum((cand[:, None, :] - points[None, :, :]) ** 2, axis=-1))  # (m, n)
+    same = cand_labels[:, None] == labels[None, :]
+    cost = jnp.sum(jnp.where(same, dist, 0.0), axis=1)  # (m,)
+
+    def one(c):
+        mine = cand_labels == c
+        best = jnp.argmin(jnp.where(mine, cost, jnp.inf))
+        return jnp.where(jnp.any(mine), cand[best], centres[c])
+
+    return jax.vmap(one)(jnp.arange(k))
