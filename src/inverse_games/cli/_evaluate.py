@@ -31,7 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--planners",
         default=None,
-        help="comma-separated subset of GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP (GT always runs)",
+        help="comma-separated planners: GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP, B-PinE-exact "
+        "(exact belief), or B-PinE variants such as B-PinE+paper, B-PinE+divergence+hedge "
+        "(options: paper, divergence, horizon, hedge, medoid, mean); GT always runs",
     )
     parser.add_argument(
         "--config", default=None, help="TOML or JSON file with a [study] table (StudyConfig)"
@@ -47,6 +49,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="run the chunks as Ray tasks: 'local' (a local Ray with --workers CPUs), 'auto', "
         "or a cluster address (needs pip install 'inverse-games[ray]')",
+    )
+    parser.add_argument(
+        "--group",
+        default=None,
+        help="study one group of trials (S1, S2 or S3): screen trials with GT until "
+        "--group-trials of them fall in the group, then run every planner on those "
+        "(paired comparisons against B-PinE in table.md)",
+    )
+    parser.add_argument(
+        "--group-trials", type=int, default=400, help="trials of --group to collect (400)"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -70,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from ..evaluation import load_study_config, run_study
+    from ..evaluation import load_study_config, run_group_study, run_study
 
     planners = None
     if args.planners is not None:
@@ -83,17 +95,21 @@ def run(args: argparse.Namespace) -> int:
         steps=args.steps,
         planners=planners,
     )
+    if args.group is not None and args.group not in ("S1", "S2", "S3"):
+        raise ValueError(f"--group must be S1, S2 or S3, got {args.group!r}")
+    if args.group_trials < 1:
+        raise ValueError(f"--group-trials must be >= 1, got {args.group_trials}")
     belief = load_belief_run(args.run_dir)
-    if (out / "study.json").is_file():
+    if (out / "study.json").is_file() or (out / "screen.json").is_file():
         print(f"resuming the study in {out}")
-    summary = run_study(
-        belief,
-        out,
-        config,
-        workers=workers,
-        ray_address=args.ray_address,
-        progress=not args.quiet,
-    )
+    kw = dict(workers=workers, ray_address=args.ray_address, progress=not args.quiet)
+    if args.group is None:
+        summary = run_study(belief, out, config, **kw)
+    else:
+        summary = run_group_study(
+            belief, out, config, group=args.group, target=args.group_trials, **kw
+        )
+        out = out / "study"
     print((out / "table.md").read_text())
     n = sum(per["GT"]["trials"] for per in summary.values() if "GT" in per)
     groups = ", ".join(f"{g} {per['GT']['trials']}" for g, per in summary.items() if "GT" in per)

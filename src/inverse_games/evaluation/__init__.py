@@ -27,6 +27,7 @@ Example::
 
 from ._config import StudyConfig, load_study_config, study_config_from_dict
 from ._csv import read_trials_csv, write_trials_csv
+from ._group import run_group_study, screen_trials
 from ._groups import (
     GROUPS,
     box_entry_times,
@@ -43,9 +44,10 @@ from ._metrics import (
     ego_realised_cost,
     trial_metrics,
 )
+from ._planners import make_planner, make_planners, parse_planner
 from ._plots import plot_group, plot_study
 from ._stats import percentile, wilson_interval
-from ._study import StudyError, finish_study, make_planners, run_chunk, run_study, trial_inputs
+from ._study import StudyError, finish_study, run_chunk, run_study, trial_inputs, trial_keys
 from ._summary import Summary, markdown_table, summarise
 from ._table import COLUMN_TYPES, PLANNERS, TRIAL_COLUMNS, collision_threshold, trial_table
 
@@ -54,9 +56,14 @@ __all__ = [
     "StudyError",
     "finish_study",
     "load_study_config",
+    "make_planner",
     "make_planners",
+    "parse_planner",
+    "trial_keys",
     "run_chunk",
     "run_study",
+    "run_group_study",
+    "screen_trials",
     "study_config_from_dict",
     "trial_inputs",
     "COLUMN_TYPES",

@@ -16,6 +16,7 @@ import equinox as eqx
 
 from ..inference import ConfigError
 from ..inference._config import build_table, coerce_value, read_config_file
+from ._planners import parse_planner
 from ._table import PLANNERS
 
 
@@ -29,7 +30,9 @@ class StudyConfig(eqx.Module):
             `fold_in(seed + 1, i)`, whatever the chunking.
         chunk: trials simulated together in lockstep (one work unit: written as one file
             when done, so an interruption loses at most the chunks in flight).
-        planners: which of `PLANNERS` to run (GT is always run: it defines the groups,
+        planners: which planners to run, by name (`PLANNERS`, `"B-PinE-exact"`, or
+            B-PinE variants such as `"B-PinE+paper"`, see `evaluation._planners`; GT is
+            always run: it defines the groups,
             the collision threshold and the relative costs).
         samples, hypotheses: posterior samples per step and k-means clusters of the
             belief planners (1000 and 2).
@@ -37,6 +40,16 @@ class StudyConfig(eqx.Module):
             or an integer step.
         hedge_memory: B-PinE's `hedge_memory` (0, the paper's planner: cluster shares
             as they are; see `inverse_games.planning.BPinE`).
+        representative: B-PinE's hypothesis goals, `"mean"` (the paper's) or
+            `"medoid"` of each cluster (`BeliefSettings.representative`).
+        exact_grid, exact_noise: the exact-belief planner's grid (cells per axis per
+            prior component) and likelihood noise (`ExactBPinE`).
+        trial_ids: the trials to run, by index of the randomisation (empty: trials
+            `0 .. trials - 1`); `trials` must then be their number. A group study
+            (`run_group_study`) sets them to the trials its screening found.
+        collision_threshold: the collision threshold (length units); 0 takes the
+            smallest GT minimum distance of the study's own trials (the paper's rule;
+            a group study passes the one of all the trials it screened).
         mle_steps: gradient steps per simulation step of R-MLE and BP-MLE (10).
         steps: simulation steps per trial (0: the scenario's `episode_steps`, 76).
     """
@@ -49,11 +62,16 @@ class StudyConfig(eqx.Module):
     hypotheses: int = 2
     branching_time: str = "horizon"
     hedge_memory: float = 0.0
+    representative: str = "mean"
+    exact_grid: int = 12
+    exact_noise: float = 0.01
     mle_steps: int = 10
     steps: int = 0
+    trial_ids: tuple[int, ...] = ()
+    collision_threshold: float = 0.0
 
     def __check_init__(self):
-        for name in ("trials", "chunk", "samples", "hypotheses", "mle_steps"):
+        for name in ("trials", "chunk", "samples", "hypotheses", "mle_steps", "exact_grid"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"[study] {name}: must be a positive integer, got {value!r}")
@@ -61,13 +79,10 @@ class StudyConfig(eqx.Module):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ConfigError(f"[study] {name}: must be an integer >= 0, got {value!r}")
-        unknown = [p for p in self.planners if p not in PLANNERS]
-        if unknown or not self.planners:
-            raise ConfigError(
-                f"[study] planners: unknown {unknown} (known: {list(PLANNERS)})"
-                if unknown
-                else "[study] planners: must name at least one planner"
-            )
+        if not self.planners:
+            raise ConfigError("[study] planners: must name at least one planner")
+        for name in self.planners:
+            parse_planner(name)
         if len(set(self.planners)) != len(self.planners):
             raise ConfigError(f"[study] planners: repeated names in {list(self.planners)}")
         if self.samples < self.hypotheses:
@@ -77,6 +92,27 @@ class StudyConfig(eqx.Module):
         m = self.hedge_memory
         if isinstance(m, bool) or not isinstance(m, int | float) or not 0 <= m < 1:
             raise ConfigError(f"[study] hedge_memory: must be a number in [0, 1), got {m!r}")
+        if self.representative not in ("mean", "medoid"):
+            raise ConfigError(
+                f"[study] representative: 'mean' or 'medoid', got {self.representative!r}"
+            )
+        for name in ("exact_noise",):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise ConfigError(f"[study] {name}: must be a positive number, got {v!r}")
+        c = self.collision_threshold
+        if isinstance(c, bool) or not isinstance(c, int | float) or not c >= 0:
+            raise ConfigError(f"[study] collision_threshold: must be >= 0, got {c!r}")
+        ids = self.trial_ids
+        if ids:
+            if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
+                raise ConfigError("[study] trial_ids: must be integers >= 0")
+            if len(set(ids)) != len(ids):
+                raise ConfigError("[study] trial_ids: repeated trials")
+            if self.trials != len(ids):
+                raise ConfigError(
+                    f"[study] trials: {self.trials}, but trial_ids names {len(ids)} trials"
+                )
         tb = self.branching_time
         decimal = isinstance(tb, str) and tb.isascii() and tb.isdecimal()
         if tb not in ("horizon", "divergence") and not decimal:
@@ -87,10 +123,37 @@ class StudyConfig(eqx.Module):
     @property
     def run_planners(self) -> tuple[str, ...]:
         """The planners run, GT first (always included)."""
-        return ("GT",) + tuple(p for p in PLANNERS if p in self.planners and p != "GT")
+        paper = tuple(p for p in PLANNERS if p in self.planners and p != "GT")
+        return ("GT",) + paper + tuple(p for p in self.planners if p not in PLANNERS)
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        """The trials' indices in the randomisation."""
+        return self.trial_ids if self.trial_ids else tuple(range(self.trials))
 
     @property
     def branching(self) -> int | str:
+        if self.representative not in ("mean", "medoid"):
+            raise ConfigError(
+                f"[study] representative: 'mean' or 'medoid', got {self.representative!r}"
+            )
+        for name in ("exact_noise",):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise ConfigError(f"[study] {name}: must be a positive number, got {v!r}")
+        c = self.collision_threshold
+        if isinstance(c, bool) or not isinstance(c, int | float) or not c >= 0:
+            raise ConfigError(f"[study] collision_threshold: must be >= 0, got {c!r}")
+        ids = self.trial_ids
+        if ids:
+            if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
+                raise ConfigError("[study] trial_ids: must be integers >= 0")
+            if len(set(ids)) != len(ids):
+                raise ConfigError("[study] trial_ids: repeated trials")
+            if self.trials != len(ids):
+                raise ConfigError(
+                    f"[study] trials: {self.trials}, but trial_ids names {len(ids)} trials"
+                )
         tb = self.branching_time
         return int(tb) if tb.isdecimal() else tb
 
@@ -121,7 +184,7 @@ def study_config_from_dict(data: dict, *, source: str = "config", **overrides) -
 def _coerce(key: str, default: Any, value: Any, source: str) -> Any:
     if key == "branching_time" and isinstance(value, int) and not isinstance(value, bool):
         return str(value)  # a step number, written as a TOML integer
-    items = (str, "planner names")
+    items = (int, "integers") if key == "trial_ids" else (str, "planner names")
     return coerce_value(f"{source}: [study] {key}", default, value, items=items)
 
 

@@ -36,12 +36,12 @@ from .._io import atomic_path
 from .._parallel import run_tasks
 from ..data import episode_keys, scenario_config
 from ..inference import TrainedRun
-from ..planning import BMAP, BeliefSettings, BPinE, MaximumLikelihood, StaticPrior
 from ..scenarios import AbstractScenario
-from ..simulation import AbstractPlanner, simulate
+from ..simulation import simulate
 from ._config import StudyConfig
 from ._csv import read_trials_csv, write_trials_csv
 from ._metrics import adapter_for, trial_metrics
+from ._planners import make_planners
 from ._plots import plot_study
 from ._summary import markdown_table, summarise
 from ._table import collision_threshold, trial_table
@@ -54,32 +54,19 @@ class StudyError(ValueError):
     """A study folder that cannot be used (another configuration, a corrupt file)."""
 
 
-def make_planners(
-    scenario: AbstractScenario, model, config: StudyConfig
-) -> dict[str, AbstractPlanner | None]:
-    """The study's planners by name (`None` for GT: the ego then plays the true game in
-    the simulator's shared solve, which is exactly the GT planner)."""
-    settings = BeliefSettings(samples=config.samples, hypotheses=config.hypotheses)
-    build = {
-        "GT": lambda: None,
-        "B-PinE": lambda: BPinE(
-            scenario,
-            model,
-            settings,
-            branching_time=config.branching,
-            hedge_memory=float(config.hedge_memory),
-        ),
-        "B-MAP": lambda: BMAP(scenario, model, settings),
-        "R-MLE": lambda: MaximumLikelihood.uniform(scenario, steps=config.mle_steps),
-        "BP-MLE": lambda: MaximumLikelihood.from_prior(scenario, model, steps=config.mle_steps),
-        "St-BP": lambda: StaticPrior(scenario, model),
-    }
-    return {name: build[name]() for name in config.run_planners}
+def trial_inputs(scenario: AbstractScenario, seed: int, start: int, stop: int | None = None):
+    """Initial states `(n, nx)` and true parameters of trials `[start, stop)`, or of the
+    trials whose indices are the sequence `start` (when `stop` is None)."""
+    return scenario.sample_episodes(trial_keys(seed, start, stop))
 
 
-def trial_inputs(scenario: AbstractScenario, seed: int, start: int, stop: int):
-    """Initial states `(n, nx)` and true parameters of trials `[start, stop)`."""
-    return scenario.sample_episodes(episode_keys(seed, start, stop))
+def trial_keys(seed: int, start, stop: int | None = None) -> jax.Array:
+    """`fold_in(PRNGKey(seed), i)` for the trials `i` in `[start, stop)` (or in the
+    sequence `start`): trial `i` always gets the same key, whatever its batch."""
+    if stop is not None:
+        return episode_keys(seed, start, stop)
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda e: jax.random.fold_in(base, e))(jnp.asarray(list(start)))
 
 
 def run_chunk(
@@ -94,8 +81,11 @@ def run_chunk(
     whole study's threshold when the chunks are merged)."""
     start = index * config.chunk
     stop = min(start + config.chunk, config.trials)
-    x0, params = trial_inputs(scenario, config.seed, start, start + config.chunk)
-    keys = episode_keys(config.seed + 1, start, start + config.chunk)
+    # The ids of the chunk's trials, padded with the ids that follow the last one.
+    ids = list(config.ids[start:stop])
+    ids += [config.ids[-1] + 1 + i for i in range(config.chunk - len(ids))]
+    x0, params = trial_inputs(scenario, config.seed, ids)
+    keys = trial_keys(config.seed + 1, ids)
     steps = config.steps or scenario.episode_steps
     metrics, seconds, groups = {}, {}, None
     planners = make_planners(scenario, model, config)
@@ -113,7 +103,7 @@ def run_chunk(
         if progress is not None:
             progress(name)
     metrics = {name: metrics[name] for name in planners}  # the rows in the usual order
-    rows = trial_table(metrics, trials=range(start, stop))
+    rows = trial_table(metrics, trials=ids[: stop - start])
     return {"rows": rows, "seconds": {name: seconds[name] for name in planners}}
 
 
@@ -312,7 +302,7 @@ def finish_study(out: str | Path) -> dict:
         if not path.is_file() or _sha256(path) != entry["sha256"]:
             raise StudyError(f"{path}: missing or changed since it was written; run the study")
         rows.extend(read_trials_csv(path))
-    threshold = collision_threshold(rows)
+    threshold = config.collision_threshold or collision_threshold(rows)
     for row in rows:
         row["collision"] = bool(row["min_distance"] < threshold)
     write_trials_csv(out / "trials.csv", rows)

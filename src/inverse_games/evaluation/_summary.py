@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from ._stats import mean, median, percentile, wilson_interval
+from ._stats import mean, median, paired_comparison, percentile, wilson_interval
 from ._table import Table, as_rows, collision_threshold, group_order, planner_order
 
 Summary = dict[str, dict[str, dict[str, object]]]
@@ -22,7 +22,12 @@ def _column(rows, name: str) -> np.ndarray:
 
 
 def summarise(
-    table: Table, *, threshold: float | None = None, gt: str = "GT", confidence: float = 0.95
+    table: Table,
+    *,
+    threshold: float | None = None,
+    gt: str = "GT",
+    confidence: float = 0.95,
+    reference: str = "B-PinE",
 ) -> Summary:
     """Statistics per group and planner of a trial table (`trial_table`, `read_trials_csv`).
 
@@ -36,6 +41,7 @@ def summarise(
             the smallest `min_distance` over all rows of the planner `gt`.
         gt: the ground-truth planner's name.
         confidence: level of the collision rates' Wilson intervals.
+        reference: the planner every other is compared with trial by trial.
 
     Returns:
         `{group: {planner: stats}}`, groups sorted (S1, S2, S3), planners in the paper's
@@ -54,6 +60,13 @@ def summarise(
           fraction of steps whose solve failed (the fraction of all steps when every
           episode has the same length).
 
+        * `paired` (every planner but `reference`, in groups where both ran): the
+          paired comparison of its collisions with `reference`'s on the same trials
+          (`paired_comparison`: `p` the exact McNemar p-value, `difference` this
+          planner's rate minus the reference's with Newcombe's interval `ci`,
+          `only_first` / `only_second` the trials where only this one / only the
+          reference collides), and `reference`.
+
         Percentiles interpolate linearly (`percentile`) and ignore NaN.
     """
     rows = as_rows(table)
@@ -69,9 +82,25 @@ def summarise(
     for group in group_order([str(r["group"]) for r in rows]):
         in_group = [r for r in rows if str(r["group"]) == group]
         summary[group] = {}
+        by_planner = {}
         for planner in planner_order([str(r["planner"]) for r in in_group]):
             sel = [r for r in in_group if str(r["planner"]) == planner]
+            by_planner[planner] = sel
             summary[group][planner] = _stats(sel, threshold, confidence)
+        if reference in by_planner:
+            ref = {
+                int(r["trial"]): float(r["min_distance"]) < threshold for r in by_planner[reference]
+            }
+            for planner, sel in by_planner.items():
+                if planner == reference:
+                    continue
+                mine = {int(r["trial"]): float(r["min_distance"]) < threshold for r in sel}
+                both = sorted(set(mine) & set(ref))
+                if both:
+                    cmp = paired_comparison(
+                        [mine[t] for t in both], [ref[t] for t in both], confidence
+                    )
+                    summary[group][planner]["paired"] = {**cmp, "reference": reference}
     return summary
 
 
@@ -170,4 +199,27 @@ def markdown_table(summary: Summary) -> str:
                 s["ego_failure_rate"],
             )
             out.append(f"| {g} | {p} | " + " | ".join(_num(v) for v in values) + " |")
+    paired = [
+        (g, p, summary[g][p]["paired"])
+        for g in groups
+        for p in planners
+        if p in summary[g] and "paired" in summary[g][p]
+    ]
+    if paired:
+        ref = paired[0][2]["reference"]
+        out += [
+            "",
+            f"Paired with {ref} on the same trials (difference = planner's rate minus "
+            f"{ref}'s, Newcombe {100 * conf:g}% interval; exact McNemar p)",
+            "",
+            f"| group | planner | trials | only planner collides | only {ref} collides "
+            "| difference | interval | p |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for g, p, c in paired:
+            lo, hi = c["ci"]
+            out.append(
+                f"| {g} | {p} | {c['n']} | {c['only_first']} | {c['only_second']} | "
+                f"{_pct(c['difference'])} | [{_pct(lo)}, {_pct(hi)}] | {c['p']:.3g} |"
+            )
     return "\n".join(out) + "\n"

@@ -2,6 +2,8 @@
 
 - `BPinE`: posterior samples clustered by `kmeans` into hypotheses of a contingency game
   (`inverse_games.games.ContingencyGame`).
+- `ExactBPinE`: B-PinE with the exact belief (true prior, game likelihood, filtered on
+  a grid of goals, `GridBelief`): what remains of its failures is the planner's.
 - `BMAP`: the heaviest cluster's mean in the ordinary game.
 - `StaticPrior` (St-BP): one sample of the learned prior for the whole episode.
 - `MaximumLikelihood` (R-MLE, BP-MLE): online maximum-likelihood inverse game by
@@ -11,6 +13,7 @@
 
 from ..scenarios import flat_params  # re-exported: where planners' users met it first
 from ._belief import BeliefCarry, BeliefModel, BeliefSettings, BPinE
+from ._exact import ExactBPinE, ExactCarry, GridBelief
 from ._kmeans import Clusters, kmeans, medoids
 from ._mle import MaximumLikelihood, MLECarry, MLEConfig, window_loss
 from ._point import BMAP, StaticPrior
@@ -23,6 +26,9 @@ __all__ = [
     "BeliefModel",
     "BeliefSettings",
     "Clusters",
+    "ExactBPinE",
+    "ExactCarry",
+    "GridBelief",
     "MLECarry",
     "MLEConfig",
     "MaximumLikelihood",

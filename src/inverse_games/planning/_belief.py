@@ -113,7 +113,6 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
     into `K` hypotheses `(E, K, d)` with weights `(E, K)`, aligned with `previous`
     hypotheses (the permutation closest to them) so that warm starts stay with their
     branch."""
-    dtype = previous.dtype
     if settings.sampling_dtype == "float32":
         model = jax.tree_util.tree_map(
             lambda a: a.astype(jnp.float32) if eqx.is_inexact_array(a) else a, model
@@ -131,6 +130,15 @@ def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys)
     # One branch runs (the step is the same for every episode): decoding both the
     # posterior and the prior samples would double the sampling cost.
     samples = jax.lax.cond(has, jax.vmap(posterior), jax.vmap(prior), obs, keys)
+    return cluster(settings, samples, previous, keys)
+
+
+def cluster(settings: BeliefSettings, samples, previous, keys):
+    """Each episode's samples `(E, n, d)` clustered by k-means into `K` hypotheses
+    `(E, K, d)` (cluster means, or medoids) with their shares `(E, K)` as weights,
+    aligned with the `previous` hypotheses `(E, K, d)` (the permutation closest to
+    them); the episodes' `keys` seed k-means."""
+    dtype = previous.dtype
 
     def one(points, key, warm):
         k = jax.random.split(key, 3)
