@@ -47,7 +47,13 @@ import numpy as np  # noqa: E402
 from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
 from inverse_games.inference import load_run, load_windows  # noqa: E402
-from inverse_games.inference._metrics import energy_distance, mixture_modes  # noqa: E402
+from inverse_games.inference._metrics import (  # noqa: E402
+    components,
+    energy_distance,
+    mean_rmse,
+    mode_mass,
+    prior_report,
+)
 from inverse_games.inference._reference_cache import reference_posteriors  # noqa: E402
 from inverse_games.inference._train import (  # noqa: E402
     _batch,
@@ -62,13 +68,17 @@ HERE = Path(__file__).parent
 RESULTS = HERE / "results"
 IMG = HERE.parent / "docs" / "img"
 CONFIG = HERE / "configs" / "vae_intersection.toml"
+NOISE = 0.01  # the dataset's sensor noise (scenario units): its likelihood's too
+LATE = 30  # windows starting at step 30 or later are "late"
 
 
 def ensure_dataset(folder: Path) -> None:
     if (folder / "manifest.json").is_file():
         return
     print(f"generating the 700-episode dataset in {folder}")
-    generate_dataset(Intersection(), folder, episodes=700, seed=0, workers=2)
+    generate_dataset(
+        Intersection(), folder, episodes=700, seed=0, workers=2, observation_noise=NOISE
+    )
 
 
 def ensure_run(data: Path, run: Path) -> dict:
@@ -158,22 +168,83 @@ def time_train_steps(run_dir: Path, run, dataset) -> dict:
     return out
 
 
-def quality(run, dataset, n_windows: int, grid: int, cache: Path) -> dict:
+def _true_prior(mixture, n, seed):
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    return np.asarray(jax.vmap(lambda k: mixture.sample(key=k))(keys))
+
+
+def prior_quality(run) -> dict:
+    """The learned prior against the true one (likelihood-free)."""
+    mixture = run.scenario.hidden_prior
+    true_a, true_b = _true_prior(mixture, 4000, 3), _true_prior(mixture, 4000, 5)
+    learned = np.asarray(run.model.sample_prior(4000, key=jax.random.PRNGKey(4)))
+    rep = prior_report(learned, true_a, mixture)
+    return {
+        "prior_energy_distance": rep.energy_distance,
+        "prior_energy_distance_true_vs_true": energy_distance(true_a, true_b),
+        "prior_mode_weights": [float(w) for w in rep.mode_weights],
+        "prior_mode_means": [[float(v) for v in m] for m in rep.mode_means],
+        "prior_mode_stds": [[float(v) for v in m] for m in rep.mode_stds],
+        "prior_mode_mean_error_std_per_mode": [float(e) for e in rep.mode_mean_error_std],
+        "prior_mode_mean_error_std": float(np.max(rep.mode_mean_error_std)),
+        "true_mode_weights": list(mixture.weights),
+        "true_mode_means": [list(m) for m in mixture.means],
+        "true_mode_stds": [list(m) for m in mixture.stds],
+        "mode_names": list(mixture.names),
+    }
+
+
+def posterior_means(model, windows, n=400, seed=0) -> tuple[np.ndarray, np.ndarray]:
+    """Posterior sample means `(N, d)` and the samples' share on each window's true mode."""
+    sample = eqx.filter_jit(jax.vmap(lambda y, k: model.sample_posterior(y, n, key=k)))
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(windows))
+    means, samples = [], []
+    for a in range(0, len(windows), 512):
+        s = np.asarray(sample(jnp.asarray(windows.observations[a : a + 512]), keys[a : a + 512]))
+        means.append(s.mean(axis=1))
+        samples.append(s)
+    return np.concatenate(means), np.concatenate(samples)
+
+
+def quality(run, dataset, n_windows: int, grid: int, cache: Path) -> tuple[dict, object, object]:
+    """Posterior quality: against the true goals on every validation window, and
+    against the exact posterior (true prior x the model's own likelihood, on a grid) on
+    `n_windows` of them, half early (start < LATE) and half late."""
     scenario = run.scenario
     mixture = scenario.hidden_prior
     val = load_windows(dataset, "val")
+    late = val.start >= LATE
+    means, samples = posterior_means(run.model, val)
+    true_c = components(mixture, val.truth)
+    labels = components(mixture, samples.reshape(-1, samples.shape[-1])).reshape(samples.shape[:2])
+    mass = np.mean(labels == true_c[:, None], axis=1)
+    out = {
+        "late_start": LATE,
+        "validation_windows": len(val),
+        "posterior_mean_rmse_early_all": mean_rmse(means, val.truth, ~late),
+        "posterior_mean_rmse_late_all": mean_rmse(means, val.truth, late),
+        "true_mode_mass_learned_mean": [float(mass[~late].mean()), float(mass[late].mean())],
+    }
     rng = np.random.default_rng(0)
-    chosen = val.take(np.sort(rng.choice(len(val), n_windows, replace=False)))
-    obs_model = observation_model(scenario, run.model_config, run.train_config, run.model.obs_std)
+    early_idx, late_idx = np.nonzero(~late)[0], np.nonzero(late)[0]
+    half = n_windows // 2
+    pick = np.sort(
+        np.concatenate(
+            [
+                rng.choice(early_idx, n_windows - half, replace=False),
+                rng.choice(late_idx, half, replace=False),
+            ]
+        )
+    )
+    chosen = val.take(pick)
+    obs_model = observation_model(scenario, run.model_config, run.train_config)
     ref = reference_posteriors(
-        obs_model, run.model.obs_std, chosen, mixture, size=grid, cache=cache
+        obs_model, run.model.noise_std, chosen, mixture, size=grid, prior_cutoff=30, cache=cache
     )
     key = jax.random.PRNGKey(1)
-    prior_samples = np.asarray(
-        jax.vmap(lambda k: mixture.sample(key=k))(jax.random.split(key, 1000))
-    )
-    ed, ed_prior, mass_err, masses = [], [], [], []
-    true_comp = [int(mixture.component(jnp.asarray(t))) for t in chosen.truth]
+    prior_samples = _true_prior(mixture, 1000, 6)
+    ed, ed_prior, mass_err, exact_means = [], [], [], []
+    c_late = chosen.start >= LATE
     for i in range(len(chosen)):
         post = ref.posterior(i)
         k1, k2 = jax.random.split(jax.random.fold_in(key, i))
@@ -181,45 +252,47 @@ def quality(run, dataset, n_windows: int, grid: int, cache: Path) -> dict:
         learned = np.asarray(run.model.sample_posterior(chosen.observations[i], 1000, key=k2))
         ed.append(energy_distance(learned, exact))
         ed_prior.append(energy_distance(prior_samples, exact))
-        comp = np.asarray(jax.vmap(mixture.component)(jnp.asarray(learned)))
-        m_learned = float(np.mean(comp == true_comp[i]))
-        cells = np.asarray(jax.vmap(mixture.component)(jnp.asarray(post.points)))
-        m_exact = float(np.sum(np.asarray(post.probabilities)[cells == true_comp[i]]))
+        c = int(components(mixture, chosen.truth[i : i + 1])[0])
+        m_learned = float(np.mean(components(mixture, learned) == c))
+        m_exact = mode_mass(post, mixture, c)
         mass_err.append(abs(m_learned - m_exact))
-        masses.append((m_learned, m_exact))
-    learned_prior = np.asarray(run.model.sample_prior(20000, key=jax.random.PRNGKey(2)))
-    modes = mixture_modes(learned_prior, mixture)
-    return (
+        exact_means.append(np.asarray(post.mean()))
+    exact_means = np.asarray(exact_means)
+    learned_means = means[pick]
+    ed = np.asarray(ed)
+    out.update(
         {
-            "windows": len(chosen),
+            "reference_windows": len(chosen),
             "grid": grid,
-            "reference_failed_solve_fraction": float(np.sum(ref.failed) / ref.log_likelihood.size),
+            "reference_failed_solve_fraction": float(
+                np.sum(ref.failed) / np.sum(np.isfinite(ref.log_likelihood))
+            ),
             "posterior_energy_distance": float(np.mean(ed)),
+            "posterior_energy_distance_early_late": [
+                float(ed[~c_late].mean()),
+                float(ed[c_late].mean()),
+            ],
             "posterior_energy_distance_median": float(np.median(ed)),
             "prior_energy_distance_to_exact": float(np.mean(ed_prior)),
             "true_mode_mass_abs_error": float(np.mean(mass_err)),
             "true_mode_mass_abs_error_p90": float(np.quantile(mass_err, 0.9)),
-            "true_mode_mass_mean_learned_exact": [
-                float(np.mean([m[0] for m in masses])),
-                float(np.mean([m[1] for m in masses])),
-            ],
-            "prior_mode_weights": [float(w) for w in modes.weights],
-            "prior_mode_means": [[float(v) for v in m] for m in modes.means],
-            "true_mode_weights": list(mixture.weights),
-            "true_mode_means": [list(m) for m in mixture.means],
-            "mode_names": list(mixture.names),
-        },
-        chosen,
-        ref,
+            "posterior_mean_rmse_early": mean_rmse(learned_means, chosen.truth, ~c_late),
+            "posterior_mean_rmse_late": mean_rmse(learned_means, chosen.truth, c_late),
+            "exact_posterior_mean_rmse_early": mean_rmse(exact_means, chosen.truth, ~c_late),
+            "exact_posterior_mean_rmse_late": mean_rmse(exact_means, chosen.truth, c_late),
+        }
     )
+    return out, chosen, ref
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--data", type=Path, default=HERE / "data" / "intersection-700")
+    parser.add_argument(
+        "--data", type=Path, default=HERE / "data" / f"intersection-700-noise{NOISE}"
+    )
     parser.add_argument("--run", type=Path, default=HERE / "data" / "vae-intersection")
-    parser.add_argument("--windows", type=int, default=100)
-    parser.add_argument("--grid", type=int, default=64)
+    parser.add_argument("--windows", type=int, default=60)
+    parser.add_argument("--grid", type=int, default=96)
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from solver import machine
@@ -238,9 +311,11 @@ def main() -> int:
     print(f"posterior_1000_ms float64 {post_ms:.3f}, float32 {post32_ms:.3f}")
     steps = time_train_steps(args.run, final, dataset)
     print(f"train_step_ms {steps}")
-    q, chosen, ref = quality(
-        run, dataset, args.windows, args.grid, args.data / f"reference-{args.grid}.npz"
+    q = prior_quality(run)
+    post, chosen, ref = quality(
+        run, dataset, args.windows, args.grid, args.run / f"reference-{args.grid}.npz"
     )
+    q.update(post)
     print(json.dumps(q, indent=1))
     failed = np.array([h["train_failed_fraction"] for h in history])
     result = {

@@ -210,3 +210,55 @@ def test_float32_sampler_agrees_with_float64(toy_run):
     assert np.allclose(d64, d32, atol=1e-5)
     s32 = m32.sample_posterior(y.astype(jnp.float32), 10, key=jax.random.PRNGKey(0))
     assert s32.dtype == jnp.float32 and s32.shape == (10, 1)
+
+
+def test_presets_and_the_likelihood_settings(tmp_path):
+    """The authors' preset is the paper's model; a [model] preset key starts from it;
+    the new keys are checked by name; version-1 run files read as the paper's model."""
+    from inverse_games.inference._run import upgraded_config
+
+    authors = VAEConfig.preset("authors")
+    assert (authors.likelihood, authors.prediction_segment, authors.components) == (
+        "authors",
+        None,
+        1,
+    )
+    assert not authors.learned_prior and VAEConfig.preset("default") == VAEConfig()
+    path = tmp_path / "a.toml"
+    path.write_text('[model]\npreset = "authors"\nlatent_dim = 4\n')
+    model, _ = load_config(path)
+    assert model == VAEConfig.preset("authors", latent_dim=4)
+    path.write_text('[model]\npreset = "paper"\n')
+    with pytest.raises(ConfigError, match="preset: unknown 'paper'"):
+        load_config(path)
+    for text, words in [
+        ('likelihood = "gaussian"', "likelihood: must be one of"),
+        ("prediction_segment = 0", "prediction_segment: must be a positive integer"),
+        ("prediction_segment = 2.5", "prediction_segment: must be an integer"),
+        ("components = 0", "components: must be a positive integer"),
+        ('likelihood = "learned"\nlikelihood_noise = 1e-4', "must exceed min_noise"),
+    ]:
+        path.write_text(f"[model]\n{text}\n")
+        with pytest.raises(ConfigError, match=words):
+            load_config(path)
+    path.write_text("[train]\nkl_warmup_epochs = -1\n")
+    with pytest.raises(ConfigError, match="kl_warmup_epochs: must be >= 0"):
+        load_config(path)
+    old = {"version": 1, "config": {"model": {"likelihood_noise": None}, "train": {}}}
+    model, _ = config_from_dict(upgraded_config(old))
+    assert model == VAEConfig.preset("authors")
+    old["config"]["model"]["likelihood_noise"] = 0.05
+    assert config_from_dict(upgraded_config(old))[0].likelihood == "noise"
+
+
+def test_the_noise_comes_from_the_dataset_or_the_configuration():
+    from inverse_games.inference._model import initial_noise
+
+    std = np.array([0.5, 2.0])
+    assert np.allclose(initial_noise(VAEConfig(), 0.03, std), 0.03)
+    assert np.allclose(initial_noise(VAEConfig(likelihood_noise=0.2), 0.03, std), 0.2)
+    assert np.allclose(initial_noise(VAEConfig.preset("authors"), 0.03, std), std * np.sqrt(0.5))
+    learned = VAEConfig(likelihood="learned")
+    assert np.allclose(initial_noise(learned, 0.0, std), 0.1 * std)
+    with pytest.raises(ValueError, match="this dataset has none"):
+        initial_noise(VAEConfig(), 0.0, std)

@@ -37,6 +37,8 @@ class VAEConfig(eqx.Module):
             learned prior can have `K` separate modes. `2` (the intersection's left
             turn and straight on); `1` is the paper's single Gaussian. Each training
             window is solved once per component.
+        learned_prior: each component's Gaussian `p(z | c)` has a learned mean and
+            scale (the paper's: `N(0, I)`).
         encoder_widths: hidden widths of the encoder MLP (ReLU), `(128, 128)`; its output
             layer gives the mean and the standard deviation (softplus + `min_scale`) of
             `q(z | y)`.
@@ -72,6 +74,7 @@ class VAEConfig(eqx.Module):
 
     latent_dim: int = 16
     components: int = 2
+    learned_prior: bool = True
     encoder_widths: tuple[int, ...] = (128, 128)
     decoder_widths: tuple[int, ...] = (80, 80)
     min_scale: float = 1e-6
@@ -88,7 +91,12 @@ class VAEConfig(eqx.Module):
         `changes` override its fields."""
         presets = {
             "default": {},
-            "authors": {"likelihood": "authors", "prediction_segment": None, "components": 1},
+            "authors": {
+                "likelihood": "authors",
+                "prediction_segment": None,
+                "components": 1,
+                "learned_prior": False,
+            },
         }
         if name not in presets:
             raise ConfigError(f"[model] preset: unknown {name!r}; known: {sorted(presets)}")
@@ -150,6 +158,10 @@ class TrainConfig(eqx.Module):
             subset. All: a subset of 2048 intersection windows made the validation loss
             wander by about 2% from epoch to epoch, too much to see a plateau.
         solver_max_iterations: Newton iterations per training solve.
+        solver_atol: the training solves' tolerance on the natural residual (1e-6,
+            PATH's default and the planners'): a warm-started solve then stops an
+            iteration earlier than at 1e-8, and the predicted observation moves by
+            about 1e-6, four orders below the likelihood's noise.
         keep_models: also keep every epoch's model (`models/model-EEEEE.eqx`, loadable
             with `load_run(folder, epoch=E)`), e.g. to evaluate the model where the
             validation loss reached its plateau.
@@ -168,6 +180,7 @@ class TrainConfig(eqx.Module):
     skip_failed_windows: bool = True
     val_windows: int = 0
     solver_max_iterations: int = 100
+    solver_atol: float = 1e-6
     keep_models: bool = False
 
     def __check_init__(self):
@@ -175,6 +188,7 @@ class TrainConfig(eqx.Module):
             _positive_int("train", name, getattr(self, name))
         _positive("train", "learning_rate", self.learning_rate)
         _positive("train", "clip_value", self.clip_value)
+        _positive("train", "solver_atol", self.solver_atol)
         if not isinstance(self.kl_weight, int | float) or self.kl_weight < 0:
             raise ConfigError(f"[train] kl_weight: must be >= 0, got {self.kl_weight!r}")
         if not isinstance(self.kl_warmup_epochs, int | float) or self.kl_warmup_epochs < 0:

@@ -198,7 +198,7 @@ def negative_elbo(
     summed exactly (enumerated, weighted by `q(c | y)`), so every term is
     reparameterised and each window costs `K` predictions:
 
-        -ELBO = sum_c q(c|y) [E[-log p(y | decode(z_c, c))] + KL(q(z|y,c) || N(0, I))]
+        -ELBO = sum_c q(c|y) [E[-log p(y | decode(z_c, c))] + KL(q(z|y,c) || p(z|c))]
                 + KL(q(c | y) || softmax(prior_logits)).
     """
     y = batch.observations
@@ -216,7 +216,8 @@ def negative_elbo(
         lambda yy, yh: gaussian_nll(jnp.broadcast_to(yy, yh.shape), yh, model.noise_std)
     )(y, y_hat)  # (B, K)
     recon = jnp.sum(w * nll, axis=1)
-    kl_z = jax.vmap(jax.vmap(gaussian_kl))(mean, std)  # (B, K)
+    p_mean, p_std = model.prior_gaussians
+    kl_z = jax.vmap(jax.vmap(gaussian_kl), in_axes=(0, 0, None, None))(mean, std, p_mean, p_std)
     log_prior = jax.nn.log_softmax(model.prior_logits)
     kl = jnp.sum(w * (kl_z + log_w - log_prior), axis=1)
     per_window = jnp.where(used, recon + kl_weight * kl, 0.0)

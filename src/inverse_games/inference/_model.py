@@ -46,8 +46,8 @@ class StructuredVAE(eqx.Module):
     """Encoder, decoder, latent prior and the observation normaliser of a structured VAE.
 
     The latent is a component `c` of `K` (`config.components`) and a Gaussian `z`:
-    prior `c ~ Categorical(softmax(prior_logits))`, `z ~ N(0, I)`, and
-    `theta = decode(z, c)`. With `K = 1` this is the paper's model (`z ~ N(0, I)`). Why
+    prior `c ~ Categorical(softmax(prior_logits))`, `z ~ N(mu_c, diag(sigma_c^2))`, and
+    `theta = decode(z, c)`. With `K = 1` and `N(0, I)` this is the paper's model. Why
     `K > 1`: a continuous decoder maps the connected Gaussian to a connected set, so one
     Gaussian latent cannot give two separate modes (a left turn and going straight):
     some mass always lies on a bridge between them. With a component per mode the
@@ -60,6 +60,11 @@ class StructuredVAE(eqx.Module):
         decoder: MLP `(L + K,) -> (d,)` (input `z` and the one-hot `c`; `(L,)` for
             `K = 1`), squashed by tanh into `[lower, upper]`.
         prior_logits: `(K,)` log weights of the prior's components (learned).
+        prior_means, prior_log_stds: `(K, L)` each component's Gaussian `p(z | c)`
+            (learned when `learn_prior`, else `N(0, I)`; `prior_gaussians`). Why learned:
+            then the prior moves to where the posteriors are (their aggregate), instead
+            of the decoder having to stretch `N(0, I)` over the hidden parameters' modes
+            while every posterior pays the KL of being far from the origin.
         obs_mean, obs_std: `(obs_dim,)` z-normalisation of observation windows (training
             windows' mean and standard deviation + 1e-5).
         lower, upper: `(d,)` the scenario's box of hidden parameters (its units).
@@ -75,6 +80,8 @@ class StructuredVAE(eqx.Module):
     encoder: MLP
     decoder: MLP
     prior_logits: Float[Array, " K"]
+    prior_means: Float[Array, "K L"]
+    prior_log_stds: Float[Array, "K L"]
     obs_mean: Float[Array, " k"]
     obs_std: Float[Array, " k"]
     lower: Float[Array, " d"]
@@ -85,6 +92,7 @@ class StructuredVAE(eqx.Module):
     min_scale: float = eqx.field(static=True)
     learn_noise: bool = eqx.field(static=True)
     min_noise: float = eqx.field(static=True)
+    learn_prior: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -116,6 +124,9 @@ class StructuredVAE(eqx.Module):
         inputs = n_l + (n_c if n_c > 1 else 0)
         self.decoder = MLP(inputs, lower.shape[0], config.decoder_widths, key=k_dec)
         self.prior_logits = jnp.zeros((n_c,), obs_mean.dtype)
+        self.prior_means = jnp.zeros((n_c, n_l), obs_mean.dtype)
+        self.prior_log_stds = jnp.zeros((n_c, n_l), obs_mean.dtype)
+        self.learn_prior = config.learned_prior
         self.obs_mean, self.obs_std = obs_mean, obs_std
         self.lower, self.upper = lower, upper
         self.latent_dim = n_l
@@ -152,6 +163,15 @@ class StructuredVAE(eqx.Module):
     def prior_weights(self) -> Float[Array, " K"]:
         """`(K,)` the prior's component weights."""
         return jax.nn.softmax(self.prior_logits)
+
+    @property
+    def prior_gaussians(self) -> tuple[Float[Array, "K L"], Float[Array, "K L"]]:
+        """Mean and standard deviation `(K, L)` of each component's Gaussian `p(z | c)`:
+        learned when `learn_prior`, else `N(0, I)`."""
+        mean, std = self.prior_means, jnp.exp(self.prior_log_stds)
+        if not self.learn_prior:
+            return jax.lax.stop_gradient(mean), jax.lax.stop_gradient(std)
+        return mean, std
 
     def astype(self, dtype) -> StructuredVAE:
         """A copy with every floating array in `dtype`. `model.astype(jnp.float32)` is the
@@ -213,9 +233,8 @@ class StructuredVAE(eqx.Module):
     def sample_prior(self, n: int, *, key: PRNGKeyArray) -> Float[Array, "n d"]:
         """`n` samples of the learned prior over hidden parameters: `decode(z, c)`, with
         `c` drawn by `prior_weights` and `z ~ N(0, I)`."""
-        dtype = self.obs_mean.dtype
-        zeros = jnp.zeros((self.components, self.latent_dim), dtype)
-        return self._sample(jax.nn.log_softmax(self.prior_logits), zeros, zeros + 1, n, key)
+        means, stds = self.prior_gaussians
+        return self._sample(jax.nn.log_softmax(self.prior_logits), means, stds, n, key)
 
 
 def initial_noise(model_config: VAEConfig, dataset_noise: float, obs_std) -> np.ndarray:
@@ -239,6 +258,16 @@ def initial_noise(model_config: VAEConfig, dataset_noise: float, obs_std) -> np.
     return np.full(obs_std.shape, float(noise))
 
 
-def gaussian_kl(mean: Float[Array, " L"], std: Float[Array, " L"]) -> Float[Array, ""]:
-    """`KL(N(mean, diag(std^2)) || N(0, I))` = `0.5 sum(std^2 + mean^2 - 1 - 2 log std)`."""
-    return 0.5 * jnp.sum(std**2 + mean**2 - 1.0 - 2.0 * jnp.log(std))
+def gaussian_kl(
+    mean: Float[Array, " L"],
+    std: Float[Array, " L"],
+    prior_mean: Float[Array, " L"] | float = 0.0,
+    prior_std: Float[Array, " L"] | float = 1.0,
+) -> Float[Array, ""]:
+    """`KL(N(mean, diag(std^2)) || N(prior_mean, diag(prior_std^2)))` =
+    `0.5 sum((std^2 + (mean - prior_mean)^2) / prior_std^2 - 1 - 2 log(std / prior_std))`
+    (`N(0, I)` by default: `0.5 sum(std^2 + mean^2 - 1 - 2 log std)`)."""
+    ratio = std / prior_std
+    return 0.5 * jnp.sum(
+        ratio**2 + ((mean - prior_mean) / prior_std) ** 2 - 1.0 - 2.0 * jnp.log(ratio)
+    )

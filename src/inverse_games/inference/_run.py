@@ -100,6 +100,7 @@ def upgraded_config(info: dict) -> dict:
     if info.get("version") == 1:
         model = config.setdefault("model", {})
         model.setdefault("components", 1)
+        model.setdefault("learned_prior", False)
         model.setdefault("prediction_segment", None)
         noise = model.get("likelihood_noise")
         model.setdefault("likelihood", "authors" if noise is None else "noise")

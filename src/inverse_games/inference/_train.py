@@ -51,7 +51,14 @@ def _nets(model: StructuredVAE) -> tuple:
     """The trained parts: both networks, the prior's component weights and the
     observation noise (whose gradient is zero unless it is learned,
     `StructuredVAE.noise_std`)."""
-    return (model.encoder, model.decoder, model.prior_logits, model.log_noise)
+    return (
+        model.encoder,
+        model.decoder,
+        model.prior_logits,
+        model.prior_means,
+        model.prior_log_stds,
+        model.log_noise,
+    )
 
 
 def _replace_nets(model: StructuredVAE, nets) -> StructuredVAE:
@@ -123,7 +130,9 @@ def observation_model(
     scenario, model_config: VAEConfig, train_config: TrainConfig
 ) -> GameObservationModel:
     """The prediction of a run: its segments, solved with the training budget."""
-    solver = SemismoothNewton(max_iterations=train_config.solver_max_iterations)
+    solver = SemismoothNewton(
+        max_iterations=train_config.solver_max_iterations, atol=train_config.solver_atol
+    )
     return GameObservationModel(scenario, solver, segment=model_config.prediction_segment)
 
 

@@ -127,6 +127,25 @@ def plot_learned_prior(
     return _save(fig, path, dpi=110)
 
 
+def _contours(ax, samples: np.ndarray, box, bins: int = 80) -> None:
+    """The 50% and 90% highest-density contours of a 2-D sample's histogram (lightly
+    smoothed), so the exact posterior shows as outlines over the learned samples."""
+    (x0, y0), (x1, y1) = box
+    h, xe, ye = np.histogram2d(
+        samples[:, 0], samples[:, 1], bins=bins, range=((x0, x1), (y0, y1)), density=True
+    )
+    kernel = np.array([0.25, 0.5, 0.25])
+    for axis in (0, 1):
+        h = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same"), axis, h)
+    flat = np.sort(h.ravel())[::-1]
+    mass = np.cumsum(flat) / flat.sum()
+    levels = sorted({flat[min(np.searchsorted(mass, q), len(flat) - 1)] for q in (0.9, 0.5)})
+    if len(levels) < 1 or levels[-1] <= 0:
+        return
+    xc, yc = 0.5 * (xe[1:] + xe[:-1]), 0.5 * (ye[1:] + ye[:-1])
+    ax.contour(xc, yc, h.T, levels=[v for v in levels if v > 0], colors="k", linewidths=0.8)
+
+
 def plot_posterior_snapshots(
     scenario: AbstractScenario,
     states: np.ndarray,
@@ -145,7 +164,8 @@ def plot_posterior_snapshots(
     steps[i]`); `truth` `(d,)` the hidden parameter. Intersection: the road with both cars
     at that step, their paths so far, the samples and the true goal. 1-D hidden
     parameters: a histogram per step with the truth marked. `reference` (optional, same
-    shapes) adds the exact posterior's samples.
+    shapes): the exact posterior's samples, drawn as its 50% and 90% contours
+    (intersection) or an outlined histogram.
     """
     states, truth = np.asarray(states), np.asarray(truth)
     n = len(steps)
@@ -158,11 +178,10 @@ def plot_posterior_snapshots(
             ax.plot(states[: step + 1, 4], states[: step + 1, 5], color=OPPONENT_COLOUR, lw=1)
             for j, colour in ((0, EGO_COLOUR), (4, OPPONENT_COLOUR)):
                 ax.add_patch(Circle(states[step, j : j + 2], r, color=colour, alpha=0.8))
-            if reference is not None:
-                ref = np.asarray(reference[i])
-                ax.scatter(ref[:, 0], ref[:, 1], s=2, color="#7f7f7f", alpha=0.3)
             s = np.asarray(samples[i])
             ax.scatter(s[:, 0], s[:, 1], s=2, color=SAMPLE_COLOUR, alpha=0.35)
+            if reference is not None:
+                _contours(ax, np.asarray(reference[i]), scenario.goal_box)
             ax.plot(*truth, "*", color="k", ms=11, mec="w")
             ax.set_title(f"step {step}", fontsize=10)
         handles = [
@@ -172,9 +191,7 @@ def plot_posterior_snapshots(
             Line2D([], [], color=OPPONENT_COLOUR, label="opponent"),
         ]
         if reference is not None:
-            handles.insert(
-                1, Line2D([], [], ls="", marker="o", color="#7f7f7f", label="exact posterior")
-            )
+            handles.insert(1, Line2D([], [], color="k", lw=1, label="exact posterior (50/90%)"))
         axes[0][0].legend(handles=handles, fontsize=7, loc="lower left")
     else:
         fig, axes = plt.subplots(1, n, figsize=(3.0 * n, 3.0), squeeze=False, sharey=True)
