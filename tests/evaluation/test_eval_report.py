@@ -201,3 +201,42 @@ def test_figures_are_written(tmp_path):
     gt_only = [r for r in table if r["planner"] == "GT"]
     (p,) = plot_study(gt_only, summarise(gt_only), tmp_path / "gt")[:1]
     assert p.stat().st_size > 1000
+
+
+def test_paired_comparisons_against_b_pine_in_the_summary_and_table():
+    """Collisions of two planners on the same trials: the summary's paired entry is the
+    2 x 2 table's discordant counts with the exact McNemar p-value (scipy's binomial
+    test) and the rate difference."""
+    from scipy.stats import binomtest
+
+    from inverse_games.evaluation import markdown_table, summarise
+
+    rows = []
+    hit_ref = [True] * 2 + [False] * 38  # B-PinE collides in 2 trials of 40
+    hit_other = [True] * 12 + [False] * 28  # R-MLE in 12, including B-PinE's 2
+    for t in range(40):
+        rows.append({"trial": t, "planner": "GT", "group": "S1", "min_distance": 1.0})
+        rows.append(
+            {
+                "trial": t,
+                "planner": "B-PinE",
+                "group": "S1",
+                "min_distance": 0.05 if hit_ref[t] else 1.0,
+            }
+        )
+        rows.append(
+            {
+                "trial": t,
+                "planner": "R-MLE",
+                "group": "S1",
+                "min_distance": 0.05 if hit_other[t] else 1.0,
+            }
+        )
+    summary = summarise(rows, threshold=0.1)
+    paired = summary["S1"]["R-MLE"]["paired"]
+    assert (paired["only_first"], paired["only_second"], paired["n"]) == (10, 0, 40)
+    assert abs(paired["p"] - binomtest(0, 10, 0.5).pvalue) < 1e-12
+    assert abs(paired["difference"] - 10 / 40) < 1e-12 and paired["ci"][0] > 0
+    assert "paired" not in summary["S1"]["B-PinE"]
+    table = markdown_table(summary)
+    assert "Paired with B-PinE" in table and "| S1 | R-MLE | 40 | 10 | 0 |" in table

@@ -243,7 +243,7 @@ def test_a_missing_run_folder_gives_a_clear_run_error(tmp_path):
         ({"study": {"trials": 3.0}}, "[study] trials: must be an integer"),
         ({"study": {"seed": True}}, "[study] seed: must be an integer, got True"),
         ({"study": {"planners": "GT"}}, "[study] planners: must be a list of planner names"),
-        ({"study": {"planners": ["GT", "B-PINE"]}}, "[study] planners: unknown ['B-PINE']"),
+        ({"study": {"planners": ["GT", "B-PINE"]}}, "[study] planners: unknown planner 'B-PINE'"),
         ({"study": {"planners": []}}, "[study] planners: must name at least one planner"),
         ({"study": {"planners": ["GT", "GT"]}}, "[study] planners: repeated names"),
         ({"study": {"trials": 0}}, "[study] trials: must be a positive integer, got 0"),
@@ -370,3 +370,70 @@ def test_chunks_run_gt_first_and_alternate_the_other_planners():
     assert _study._planner_order(names, 0) == names
     assert _study._planner_order(names, 3) == ("GT", "R-MLE", "B-MAP", "B-PinE")
     assert _study._planner_order(("GT",), 1) == ("GT",)
+
+
+# ---- one group, and planner names -----------------------------------------------------------
+def test_group_study_screens_until_enough_and_runs_those_trials(run, tmp_path, monkeypatch):
+    """Screening runs GT chunk by chunk until the group has `target` trials, the study
+    then runs exactly those trials (their own ids, the same randomisation), with the
+    threshold of all screened trials; a second call computes nothing."""
+    import inverse_games.evaluation._group as _group
+    from inverse_games.evaluation import run_group_study
+
+    config = StudyConfig(**{**BASE, "trials": 1})
+    summary = run_group_study(run, tmp_path / "g", config, group="S3", target=2, progress=False)
+    screen = json.loads((tmp_path / "g" / "screen.json").read_text())
+    rows = [
+        r for f in sorted((tmp_path / "g" / "screen").glob("*.csv")) for r in read_trials_csv(f)
+    ]
+    s3 = [r["trial"] for r in rows if r["group"] == "S3"]
+    group = json.loads((tmp_path / "g" / "group.json").read_text())
+    assert len(s3) >= 2 and group["trial_ids"] == s3 and screen["found"]["screened"] == len(rows)
+    assert group["threshold"] == min(r["min_distance"] for r in rows)
+    study = read_trials_csv(tmp_path / "g" / "study" / "trials.csv")
+    assert sorted({r["trial"] for r in study}) == sorted(s3)
+    # The study's GT rows are the screening's (same trials, same randomisation).
+    gt = {r["trial"]: r["min_distance"] for r in study if r["planner"] == "GT"}
+    assert all(
+        math.isclose(gt[r["trial"]], r["min_distance"], rel_tol=1e-9)
+        for r in rows
+        if r["trial"] in gt
+    )
+    assert summary["S3"]["GT"]["threshold"] == group["threshold"]
+    # Resumed: nothing is simulated again.
+    monkeypatch.setattr(_group, "run_chunk", ChunkSpy(forbid=True))
+    _spy(monkeypatch, forbid=True)
+    again = run_group_study(run, tmp_path / "g", config, group="S3", target=2, progress=False)
+    assert again == summary
+
+
+def test_planner_names_and_b_pine_variants():
+    from inverse_games.evaluation import parse_planner
+    from inverse_games.evaluation._planners import bpine_settings
+
+    assert parse_planner("B-PinE+paper+medoid") == ("B-PinE", ("paper", "medoid"))
+    assert parse_planner("B-PinE-exact") == ("B-PinE-exact", ())
+    config = StudyConfig(branching_time="divergence", hedge_memory=0.9)
+    assert bpine_settings(config, ()) == {
+        "branching_time": "divergence",
+        "hedge_memory": 0.9,
+        "representative": "mean",
+    }
+    # Options apply left to right over the study's settings.
+    assert bpine_settings(config, ("paper", "medoid")) == {
+        "branching_time": "horizon",
+        "hedge_memory": 0.0,
+        "representative": "medoid",
+    }
+    for name, words in [
+        ("B-PinE+fast", "unknown option"),
+        ("B-MAP+medoid", "only B-PinE takes"),
+        ("Oracle", "unknown planner 'Oracle'"),
+    ]:
+        with pytest.raises(ConfigError, match=words):
+            parse_planner(name)
+    with pytest.raises(ConfigError, match="trial_ids names 2 trials"):
+        StudyConfig(trials=3, trial_ids=(4, 7))
+    with pytest.raises(ConfigError, match="repeated trials"):
+        StudyConfig(trials=2, trial_ids=(4, 4))
+    assert StudyConfig(trials=2, trial_ids=(4, 7)).ids == (4, 7)

@@ -40,8 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--noise",
         type=float,
-        default=0.0,
-        help="std of Gaussian observation noise (default: %(default)s)",
+        default=None,
+        help="std of Gaussian observation noise, in the observations' units (default: the "
+        "scenario's sensor_noise: intersection 0.01, highway 0.2 m/s; 0 for the paper's "
+        "noise-free data)",
     )
     parser.add_argument(
         "--val-fraction",
@@ -80,7 +82,7 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if not 0 <= args.val_fraction < 1:
         raise ValueError(f"--val-fraction must lie in [0, 1), got {args.val_fraction}")
-    if not args.noise >= 0:
+    if args.noise is not None and not args.noise >= 0:
         raise ValueError(f"--noise must be >= 0, got {args.noise}")
     if args.ray_address is not None:
         if not args.ray_address.strip():

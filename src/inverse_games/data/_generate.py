@@ -89,7 +89,7 @@ def generate_dataset(
     episodes: int,
     seed: int = 0,
     chunk: int | None = None,
-    observation_noise: float = 0.0,
+    observation_noise: float | None = None,
     val_fraction: float = 0.2,
     window: int | None = None,
     stride: int = 1,
@@ -122,7 +122,8 @@ def generate_dataset(
             less to an interruption and keep every worker busy. Episodes' samples depend
             on their index only; their trajectories agree across chunk sizes to rounding
             (about 1e-14: XLA's batched arithmetic), bit for bit for the same chunk size.
-        observation_noise: std of Gaussian noise added to the windows' observations.
+        observation_noise: std of Gaussian noise added to the windows' observations
+            (their units); default the scenario's `sensor_noise` (0 if it has none).
         val_fraction: fraction of episodes (not windows) held out for validation.
         window, stride: window length (default the game horizon) and offset.
         steps: steps per episode (default `scenario.episode_steps`).
@@ -156,6 +157,8 @@ def generate_dataset(
         require_ray()  # before anything is written
     if not 0 <= val_fraction < 1:
         raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction}")
+    if observation_noise is None:
+        observation_noise = float(getattr(scenario, "sensor_noise", 0.0))
     if not observation_noise >= 0:
         raise ValueError(f"observation_noise must be >= 0, got {observation_noise}")
     if stride < 1:

@@ -39,6 +39,10 @@ class VAEConfig(eqx.Module):
             window is solved once per component.
         learned_prior: each component's Gaussian `p(z | c)` has a learned mean and
             scale (the paper's: `N(0, I)`).
+        decoder_output: how the decoder's output becomes `theta`: `"tanh"` (the
+            paper's: squashed into the hidden box, whose edges it approaches with a
+            vanishing gradient) or `"affine"` (the box's centre plus its half-width
+            times the output: not bounded, no saturation).
         encoder_widths: hidden widths of the encoder MLP (ReLU), `(128, 128)`; its output
             layer gives the mean and the standard deviation (softplus + `min_scale`) of
             `q(z | y)`.
@@ -75,6 +79,7 @@ class VAEConfig(eqx.Module):
     latent_dim: int = 16
     components: int = 2
     learned_prior: bool = True
+    decoder_output: str = "tanh"
     encoder_widths: tuple[int, ...] = (128, 128)
     decoder_widths: tuple[int, ...] = (80, 80)
     min_scale: float = 1e-6
@@ -107,11 +112,16 @@ class VAEConfig(eqx.Module):
         _positive_int("model", "components", self.components)
         for name in ("encoder_widths", "decoder_widths"):
             widths = getattr(self, name)
-            if not isinstance(widths, tuple) or not widths:
+            # The decoder may be linear (no hidden layer); the encoder must not be.
+            if not isinstance(widths, tuple) or (not widths and name == "encoder_widths"):
                 raise ConfigError(f"[model] {name}: must be a non-empty list of widths")
             for w in widths:
                 _positive_int("model", name, w)
         _positive("model", "min_scale", self.min_scale)
+        if self.decoder_output not in ("tanh", "affine"):
+            raise ConfigError(
+                f"[model] decoder_output: 'tanh' or 'affine', got {self.decoder_output!r}"
+            )
         if self.likelihood not in LIKELIHOODS:
             raise ConfigError(
                 f"[model] likelihood: must be one of {list(LIKELIHOODS)}, got {self.likelihood!r}"
@@ -150,6 +160,9 @@ class TrainConfig(eqx.Module):
         kl_weight: weight of the KL term (1 for the ELBO).
         kl_warmup_epochs: the KL weight rises linearly from 0 to `kl_weight` over this
             many epochs (0: no warm-up); validation always uses `kl_weight`.
+        prior_rate: with `[model] learned_prior`, the prior moves this fraction of the
+            way to each batch's moment-matched prior after every step (a running
+            average over about `1 / prior_rate` batches; `moment_matched_prior`).
         seed: seeds initialisation, shuffling and the reparameterisation noise.
         warm_start: keep each window's last equilibrium and start its next solve there.
         skip_failed_windows: leave out windows with a failed simulation step.
@@ -175,6 +188,7 @@ class TrainConfig(eqx.Module):
     clip_value: float = 50.0
     kl_weight: float = 1.0
     kl_warmup_epochs: float = 0.0
+    prior_rate: float = 0.05
     seed: int = 0
     warm_start: bool = True
     skip_failed_windows: bool = True
@@ -189,6 +203,8 @@ class TrainConfig(eqx.Module):
         _positive("train", "learning_rate", self.learning_rate)
         _positive("train", "clip_value", self.clip_value)
         _positive("train", "solver_atol", self.solver_atol)
+        if not isinstance(self.prior_rate, int | float) or not 0 < self.prior_rate <= 1:
+            raise ConfigError(f"[train] prior_rate: must be in (0, 1], got {self.prior_rate!r}")
         if not isinstance(self.kl_weight, int | float) or self.kl_weight < 0:
             raise ConfigError(f"[train] kl_weight: must be >= 0, got {self.kl_weight!r}")
         if not isinstance(self.kl_warmup_epochs, int | float) or self.kl_warmup_epochs < 0:

@@ -171,6 +171,9 @@ class LossTerms(eqx.Module):
     converged: Bool[Array, " B"]
     iterations: Array
     z: Float[Array, "B K S nz"]
+    log_weights: Float[Array, "B K"]
+    means: Float[Array, "B K L"]
+    stds: Float[Array, "B K L"]
 
 
 def gaussian_nll(
@@ -218,7 +221,7 @@ def negative_elbo(
     recon = jnp.sum(w * nll, axis=1)
     p_mean, p_std = model.prior_gaussians
     kl_z = jax.vmap(jax.vmap(gaussian_kl), in_axes=(0, 0, None, None))(mean, std, p_mean, p_std)
-    log_prior = jax.nn.log_softmax(model.prior_logits)
+    log_prior = model.prior_log_weights
     kl = jnp.sum(w * (kl_z + log_w - log_prior), axis=1)
     per_window = jnp.where(used, recon + kl_weight * kl, 0.0)
     loss = jnp.sum(per_window) / jnp.maximum(jnp.sum(used), 1)
@@ -229,5 +232,8 @@ def negative_elbo(
         converged=jnp.all(pred.converged, axis=1),
         iterations=jnp.sum(pred.iterations, axis=1),
         z=jax.lax.stop_gradient(pred.z),
+        log_weights=jax.lax.stop_gradient(log_w),
+        means=jax.lax.stop_gradient(mean),
+        stds=jax.lax.stop_gradient(std),
     )
     return loss, terms

@@ -58,13 +58,19 @@ class StructuredVAE(eqx.Module):
         encoder: MLP `(obs_dim,) -> (K (2 L + 1),)`: per component the mean and
             pre-softplus scale of `q(z | y, c)`, and the logit of `q(c | y)`.
         decoder: MLP `(L + K,) -> (d,)` (input `z` and the one-hot `c`; `(L,)` for
-            `K = 1`), squashed by tanh into `[lower, upper]`.
+            `K = 1`), squashed by tanh into `[lower, upper]` (or, with `squash` off,
+            mapped affinely: `-1 .. 1` to `lower .. upper`).
         prior_logits: `(K,)` log weights of the prior's components (learned).
         prior_means, prior_log_stds: `(K, L)` each component's Gaussian `p(z | c)`
-            (learned when `learn_prior`, else `N(0, I)`; `prior_gaussians`). Why learned:
-            then the prior moves to where the posteriors are (their aggregate), instead
-            of the decoder having to stretch `N(0, I)` over the hidden parameters' modes
-            while every posterior pays the KL of being far from the origin.
+            (`N(0, I)` unless `learn_prior`; `prior_gaussians`).
+        learn_prior: the prior (weights, means, scales) is fitted to the aggregate
+            posterior by moment matching during training (`moment_matched_prior`), not
+            by gradient steps: the ELBO's maximiser over the prior given the encoder.
+            Why: a gradient step moves each parameter by about the learning rate (Adam),
+            so a prior that must travel several units in `z` lags far behind the
+            posteriors for the whole run, and the decoded prior then has mass where no
+            posterior is (measured on the toy line: posteriors at the right goals,
+            learned prior modes 40% of the way towards each other).
         obs_mean, obs_std: `(obs_dim,)` z-normalisation of observation windows (training
             windows' mean and standard deviation + 1e-5).
         lower, upper: `(d,)` the scenario's box of hidden parameters (its units).
@@ -93,6 +99,7 @@ class StructuredVAE(eqx.Module):
     learn_noise: bool = eqx.field(static=True)
     min_noise: float = eqx.field(static=True)
     learn_prior: bool = eqx.field(static=True)
+    squash: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -127,6 +134,7 @@ class StructuredVAE(eqx.Module):
         self.prior_means = jnp.zeros((n_c, n_l), obs_mean.dtype)
         self.prior_log_stds = jnp.zeros((n_c, n_l), obs_mean.dtype)
         self.learn_prior = config.learned_prior
+        self.squash = config.decoder_output == "tanh"
         self.obs_mean, self.obs_std = obs_mean, obs_std
         self.lower, self.upper = lower, upper
         self.latent_dim = n_l
@@ -160,18 +168,23 @@ class StructuredVAE(eqx.Module):
         return noise if self.learn_noise else jax.lax.stop_gradient(noise)
 
     @property
+    def prior_log_weights(self) -> Float[Array, " K"]:
+        """`(K,)` log weights of the prior's components (moment-matched when
+        `learn_prior`: no gradient reaches them then)."""
+        logits = jax.lax.stop_gradient(self.prior_logits) if self.learn_prior else self.prior_logits
+        return jax.nn.log_softmax(logits)
+
+    @property
     def prior_weights(self) -> Float[Array, " K"]:
         """`(K,)` the prior's component weights."""
-        return jax.nn.softmax(self.prior_logits)
+        return jnp.exp(self.prior_log_weights)
 
     @property
     def prior_gaussians(self) -> tuple[Float[Array, "K L"], Float[Array, "K L"]]:
-        """Mean and standard deviation `(K, L)` of each component's Gaussian `p(z | c)`:
-        learned when `learn_prior`, else `N(0, I)`."""
+        """Mean and standard deviation `(K, L)` of each component's Gaussian `p(z | c)`
+        (constants of the gradient: fixed, or moment-matched)."""
         mean, std = self.prior_means, jnp.exp(self.prior_log_stds)
-        if not self.learn_prior:
-            return jax.lax.stop_gradient(mean), jax.lax.stop_gradient(std)
-        return mean, std
+        return jax.lax.stop_gradient(mean), jax.lax.stop_gradient(std)
 
     def astype(self, dtype) -> StructuredVAE:
         """A copy with every floating array in `dtype`. `model.astype(jnp.float32)` is the
@@ -205,7 +218,8 @@ class StructuredVAE(eqx.Module):
         x = z
         if self.components > 1:
             x = jnp.concatenate([z, jax.nn.one_hot(c, self.components, dtype=z.dtype)])
-        a = jnp.tanh(self.decoder(x))
+        out = self.decoder(x)
+        a = jnp.tanh(out) if self.squash else out
         return self.lower + (self.upper - self.lower) * 0.5 * (a + 1.0)
 
     def _sample(self, log_w, means, stds, n, key):
@@ -234,7 +248,7 @@ class StructuredVAE(eqx.Module):
         """`n` samples of the learned prior over hidden parameters: `decode(z, c)`, with
         `c` drawn by `prior_weights` and `z ~ N(0, I)`."""
         means, stds = self.prior_gaussians
-        return self._sample(jax.nn.log_softmax(self.prior_logits), means, stds, n, key)
+        return self._sample(self.prior_log_weights, means, stds, n, key)
 
 
 def initial_noise(model_config: VAEConfig, dataset_noise: float, obs_std) -> np.ndarray:
@@ -256,6 +270,44 @@ def initial_noise(model_config: VAEConfig, dataset_noise: float, obs_std) -> np.
             )
         return np.maximum(0.1 * obs_std, 2 * model_config.min_noise)
     return np.full(obs_std.shape, float(noise))
+
+
+def moment_matched_prior(
+    model: StructuredVAE,
+    log_weights: Float[Array, "B K"],
+    means: Float[Array, "B K L"],
+    stds: Float[Array, "B K L"],
+    used: Array,
+    rate: float | Float[Array, ""],
+) -> StructuredVAE:
+    """The prior moved by `rate` towards the moments of a batch's posteriors `q(c, z | y)`
+    (rows where `used` holds): each component's weight towards the mean of `q(c | y)`,
+    its mean and variance per latent axis towards the `q(c | y)`-weighted mean and
+    variance of the Gaussians `q(z | y, c)`. At `rate = 1` over all the data this is the
+    ELBO's exact maximiser over a prior of this form (for a fixed encoder, the expected
+    KL to a Gaussian is smallest at the moment-matched one); a running rate averages it
+    over the last `1 / rate` batches. Unchanged when `learn_prior` is off."""
+    if not model.learn_prior:
+        return model
+    w = jnp.exp(log_weights) * used[:, None]  # (B, K)
+    total = jnp.maximum(jnp.sum(w, axis=0), 1e-12)  # (K,)
+    m1 = jnp.einsum("bk,bkl->kl", w, means) / total[:, None]
+    m2 = jnp.einsum("bk,bkl->kl", w, stds**2 + means**2) / total[:, None]
+    share = total / jnp.maximum(jnp.sum(total), 1e-12)
+    old_mean, old_std = model.prior_means, jnp.exp(model.prior_log_stds)
+    new_mean = (1 - rate) * old_mean + rate * m1
+    second = (1 - rate) * (old_std**2 + old_mean**2) + rate * m2
+    new_std = jnp.sqrt(jnp.maximum(second - new_mean**2, 1e-8))
+    weights = (1 - rate) * jax.nn.softmax(model.prior_logits) + rate * share
+    # A component no window used this batch keeps its place.
+    seen = total > 1e-9
+    new_mean = jnp.where(seen[:, None], new_mean, old_mean)
+    new_std = jnp.where(seen[:, None], new_std, old_std)
+    return eqx.tree_at(
+        lambda m: (m.prior_logits, m.prior_means, m.prior_log_stds),
+        model,
+        (jnp.log(weights), new_mean, jnp.log(new_std)),
+    )
 
 
 def gaussian_kl(

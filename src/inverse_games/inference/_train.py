@@ -42,7 +42,7 @@ from ._checkpoint import (
 from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
 from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
 from ._elbo import Batch, GameObservationModel, negative_elbo
-from ._model import StructuredVAE, initial_noise
+from ._model import StructuredVAE, initial_noise, moment_matched_prior
 
 _SUMS = ("loss", "reconstruction", "kl", "used", "failed", "valid", "iterations")
 
@@ -72,7 +72,9 @@ def _loss(nets, model, batch, observation_model, key, kl_weight):
 
 
 @eqx.filter_jit
-def _train_step(model, opt_state, batch, key, lr, observation_model, optimizer, kl_weight):
+def _train_step(
+    model, opt_state, batch, key, lr, observation_model, optimizer, kl_weight, prior_rate
+):
     # Only the networks (and a learned noise) are trained: the normaliser and the box are
     # data. The learning rate and the KL weight are arguments (schedules are evaluated on
     # the host), so that one compiled step serves every schedule and run length.
@@ -83,6 +85,9 @@ def _train_step(model, opt_state, batch, key, lr, observation_model, optimizer, 
     updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(nets, eqx.is_inexact_array))
     updates = jax.tree_util.tree_map(lambda u: -lr * u, updates)
     model = _replace_nets(model, eqx.apply_updates(nets, updates))
+    model = moment_matched_prior(
+        model, terms.log_weights, terms.means, terms.stds, terms.used, prior_rate
+    )
     return model, opt_state, loss, terms
 
 
@@ -412,6 +417,7 @@ def train(
                     obs_model,
                     optimizer,
                     jnp.asarray(beta, dtype),
+                    jnp.asarray(train_config.prior_rate, dtype),
                 )
                 if not np.isfinite(float(loss)):
                     raise ValueError(

@@ -34,13 +34,15 @@ from ._prior import GoalMixture
 
 class Highway(AbstractScenario):
     """Parameters of the highway scenario (metres, seconds). `params` are the desired
-    speeds `(2,)`: ego (front) first, rear second."""
+    speeds `(2,)`: ego (front) first, rear second. `sensor_noise`: the standard deviation
+    of a dataset's speed observations by default (m/s; `generate_dataset`)."""
 
     dt: float = 0.3
     max_speed: float = 20.0
     max_acceleration: float = 5.0
     min_gap: float = 5.0
     control_weight: float = 0.1
+    sensor_noise: float = 0.2
     horizon: int = eqx.field(default=15, static=True)
     episode_steps: int = eqx.field(default=76, static=True)
     name: ClassVar[str] = "highway"

@@ -83,6 +83,10 @@ class Intersection(AbstractScenario):
     Lanes: ego keeps `vehicle_radius <= x <= lane_width/2 - vehicle_radius`; the opponent
     keeps to the union of its straight and left-turn corridors,
     `smooth_max(-r - x, -r - y; lane_sharpness) >= 0`.
+    Sensing: `sensor_noise` is the standard deviation of the Gaussian noise a dataset's
+    observations carry by default (`generate_dataset`; length units for positions,
+    radians for the heading): 0.01, about 12 cm and 0.6 degrees at the scale of a
+    3.5 m lane (0.3 here). The paper's data are noise-free (`generate --noise 0`).
     """
 
     lane_length: float = 2.0
@@ -102,6 +106,7 @@ class Intersection(AbstractScenario):
     lane_sharpness: float = 5.0
     collision: Literal["soft", "hard"] = eqx.field(default="soft", static=True)
     restart_min_distance: float = 0.5
+    sensor_noise: float = 0.01
     name: ClassVar[str] = "intersection"
 
     def __check_init__(self):
