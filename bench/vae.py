@@ -153,7 +153,15 @@ def time_train_steps(run_dir: Path, run, dataset) -> dict:
             batch, _ = _batch(setup.train_windows, idx, c, run.train_config.batch_size)
             t0 = time.perf_counter()
             _, _, loss, terms = _train_step(
-                model, opt_state, batch, jax.random.PRNGKey(rep), lr, obs_model, optimizer, 1.0, 0.05
+                model,
+                opt_state,
+                batch,
+                jax.random.PRNGKey(rep),
+                lr,
+                obs_model,
+                optimizer,
+                1.0,
+                0.05,
             )
             loss.block_until_ready()
             if rep:  # the first one compiles

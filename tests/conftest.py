@@ -23,14 +23,14 @@ from inverse_games.inference import TrainConfig, VAEConfig, train  # noqa: E402
 NOISE = 0.05
 SMALL = VAEConfig(latent_dim=2, encoder_widths=(32,), decoder_widths=(32,), likelihood_noise=NOISE)
 FAST = TrainConfig(
-    epochs=4, batch_size=16, learning_rate=1e-2, val_windows=0, seed=3, keep_models=True
+    epochs=6, batch_size=16, learning_rate=1e-2, val_windows=0, seed=3, keep_models=True
 )
 
 
 @pytest.fixture(scope="session")
 def toy_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("toy") / "data"
-    generate_dataset(ToyLine(), out, episodes=40, seed=1, observation_noise=NOISE, progress=False)
+    generate_dataset(ToyLine(), out, episodes=80, seed=1, observation_noise=NOISE, progress=False)
     return out
 
 

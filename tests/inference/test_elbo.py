@@ -244,3 +244,49 @@ def test_learned_noise_is_the_root_mean_squared_residual_at_its_optimum():
     )(fixed.log_noise)
     assert float(jnp.max(jnp.abs(g))) == 0.0
     assert np.allclose(fixed.noise_std, SMALL.likelihood_noise)
+
+
+def test_moment_matched_prior_minimises_the_expected_kl():
+    """At rate 1 the prior of each component is the q(c | y)-weighted Gaussian with the
+    posteriors' first two moments, and its weight their mean responsibility: the
+    maximiser of the ELBO over the prior, i.e. the minimiser of the expected KL from the
+    posteriors; every perturbation of its mean or scale raises that KL. A running rate
+    moves the prior part of the way."""
+    from inverse_games.inference._model import gaussian_kl, moment_matched_prior
+
+    scenario = ToyLine()
+    config = eqx.tree_at(lambda c: c.latent_dim, SMALL, 3)
+    model = StructuredVAE(
+        config, jnp.zeros(8), jnp.ones(8), scenario.hidden_box, key=jax.random.PRNGKey(0)
+    )
+    rng = np.random.default_rng(1)
+    b, k, dim = 40, 2, 3
+    log_w = jax.nn.log_softmax(jnp.asarray(rng.standard_normal((b, k))), axis=1)
+    means = jnp.asarray(rng.standard_normal((b, k, dim)) + np.array([[-2.0], [3.0]]))
+    stds = jnp.asarray(rng.uniform(0.1, 0.8, (b, k, dim)))
+    used = jnp.asarray(rng.random(b) < 0.9)
+    fitted = moment_matched_prior(model, log_w, means, stds, used, 1.0)
+    w = np.exp(np.asarray(log_w)) * np.asarray(used)[:, None]
+    assert np.allclose(fitted.prior_weights, w.sum(0) / w.sum(), atol=1e-12)
+
+    def expected_kl(mu, sd):
+        per = jax.vmap(jax.vmap(gaussian_kl, in_axes=(0, 0, 0, 0)), in_axes=(0, 0, None, None))(
+            means, stds, mu, sd
+        )  # (B, K)
+        return float(jnp.sum(jnp.asarray(w) * per))
+
+    mu, sd = fitted.prior_gaussians
+    best = expected_kl(mu, sd)
+    for _ in range(20):
+        d_mu = 0.05 * jnp.asarray(rng.standard_normal(mu.shape))
+        d_sd = jnp.exp(0.05 * jnp.asarray(rng.standard_normal(sd.shape)))
+        assert expected_kl(mu + d_mu, sd) > best and expected_kl(mu, sd * d_sd) > best
+    half = moment_matched_prior(model, log_w, means, stds, used, 0.5)
+    assert np.allclose(half.prior_means, 0.5 * np.asarray(mu), atol=1e-12)
+    # Off when the prior is not learned.
+    fixed = eqx.tree_at(lambda c: c.learned_prior, config, False)
+    model = StructuredVAE(
+        fixed, jnp.zeros(8), jnp.ones(8), scenario.hidden_box, key=jax.random.PRNGKey(0)
+    )
+    same = moment_matched_prior(model, log_w, means, stds, used, 1.0)
+    assert np.array_equal(same.prior_means, model.prior_means)

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _toy import ToyLine
 from conftest import FAST, SMALL
 
 from inverse_games.data import DatasetError, load_dataset, scenario_config
@@ -25,6 +26,7 @@ from inverse_games.inference import (
     train,
 )
 from inverse_games.inference._checkpoint import read_leaves, write_leaves
+from inverse_games.inference._metrics import energy_distance
 from inverse_games.scenarios import Highway
 
 
@@ -37,7 +39,7 @@ def test_short_training_recovers_the_hidden_goal(toy_run, toy_dataset):
     mean is close to the truth on held-out windows, far closer than the prior's spread,
     and the posterior is narrow there."""
     run = load_run(toy_run)
-    assert [h["epoch"] for h in run.history] == [1, 2, 3, 4]
+    assert [h["epoch"] for h in run.history] == [1, 2, 3, 4, 5, 6]
     assert run.history[-1]["val_loss"] < run.history[0]["val_loss"]
     val = load_windows(load_dataset(toy_dataset), "val")
     keys = jax.random.split(jax.random.PRNGKey(0), len(val))
@@ -48,6 +50,22 @@ def test_short_training_recovers_the_hidden_goal(toy_run, toy_dataset):
     prior_spread = np.std(val.truth)  # about 0.5: two modes at -0.5 and 0.5
     assert np.median(error) < 0.15 * prior_spread, np.median(error)
     assert np.median(np.asarray(samples.std(axis=1))) < 0.15 * prior_spread
+    # The learned prior recovers the true prior's location, not only its mode mass: a
+    # mode mean within one of its standard deviations (0.15) of the truth (+-0.5), the
+    # weights those of the 80 episodes' goals to within 0.1 (they hold 47% left turns),
+    # and an energy distance to the true prior's samples a third of that of a prior
+    # whose modes sit 1.5 standard deviations inwards.
+    from inverse_games.inference import prior_report
+
+    mixture = ToyLine().hidden_prior
+    keys = jax.random.split(jax.random.PRNGKey(3), 4000)
+    true = np.asarray(jax.vmap(lambda k: mixture.sample(key=k))(keys))
+    learned = np.asarray(run.model.sample_prior(4000, key=jax.random.PRNGKey(4)))
+    report = prior_report(learned, true, mixture)
+    assert np.all(report.mode_mean_error_std < 1.0), report
+    assert np.all(np.abs(report.mode_weights - 0.5) < 0.1), report
+    shrunk = true * (1 - 1.5 * 0.15 / 0.5)
+    assert report.energy_distance < energy_distance(shrunk, true) / 3, report
     # Every sample lies in the hidden box.
     assert np.all(np.abs(np.asarray(samples)) <= 1.0)
     # Every epoch's model was kept; the best one is the one load_run gives by default.
@@ -82,7 +100,7 @@ def test_resume_reproduces_the_uninterrupted_run(toy_run, toy_dataset, tmp_path)
     assert a.history[-1]["val_loss"] == b.history[-1]["val_loss"]
     # The metrics file has one line per epoch, and matches run.json.
     lines = (out / "metrics.jsonl").read_text().splitlines()
-    assert [json.loads(line)["epoch"] for line in lines] == [1, 2, 3, 4]
+    assert [json.loads(line)["epoch"] for line in lines] == [1, 2, 3, 4, 5, 6]
 
 
 def test_checkpoint_round_trips_exactly(toy_run, tmp_path):

@@ -11,9 +11,18 @@ likelihood) to measure learned ones against (`energy_distance`, `mode_mass`).
 from ._checkpoint import RunError
 from ._config import ConfigError, TrainConfig, VAEConfig, config_from_dict, load_config
 from ._data import Windows, check_dataset, load_windows
-from ._elbo import Batch, GameObservationModel, LossTerms, negative_elbo
-from ._metrics import MixtureModes, energy_distance, mixture_modes, mode_mass
-from ._model import MLP, StructuredVAE, gaussian_kl
+from ._elbo import Batch, GameObservationModel, LossTerms, Prediction, gaussian_nll, negative_elbo
+from ._metrics import (
+    MixtureModes,
+    PriorReport,
+    energy_distance,
+    mean_rmse,
+    mixture_modes,
+    mode_mass,
+    mode_mean_errors,
+    prior_report,
+)
+from ._model import MLP, StructuredVAE, gaussian_kl, moment_matched_prior
 from ._reference import (
     GridPosterior,
     ReferenceCacheError,
@@ -35,6 +44,13 @@ __all__ = [
     "grid_points",
     "log_prior_density",
     "mixture_modes",
+    "mean_rmse",
+    "mode_mean_errors",
+    "moment_matched_prior",
+    "prior_report",
+    "PriorReport",
+    "Prediction",
+    "gaussian_nll",
     "mode_mass",
     "reference_posteriors",
     "MLP",

@@ -23,9 +23,10 @@ class AbstractScenario(eqx.Module):
     Subclasses provide `name`, `horizon`, `episode_steps`, `game`, `sample_episode`,
     `observe` and `truth`; `brake` has a default. An optional field `sensor_noise` (the
     standard deviation of Gaussian noise on the observations, in their units) is the
-    noise datasets are generated with by default (0 without it). A belief model (`inverse_games.inference`)
-    also needs `hidden_box` and `with_hidden` (which hidden parameters it infers, and how
-    they enter the game); `hidden_prior` and `hidden_names` are for evaluation and plots.
+    noise datasets are generated with by default (0 without it). A belief model
+    (`inverse_games.inference`) also needs `hidden_box` and `with_hidden` (which hidden
+    parameters it infers, and how they enter the game); `hidden_prior` and
+    `hidden_names` are for evaluation and plots.
     """
 
     name: eqx.AbstractClassVar[str]
