@@ -160,6 +160,10 @@ class TrainConfig(eqx.Module):
         kl_weight: weight of the KL term (1 for the ELBO).
         kl_warmup_epochs: the KL weight rises linearly from 0 to `kl_weight` over this
             many epochs (0: no warm-up); validation always uses `kl_weight`.
+        noise_anneal_epochs, noise_anneal_factor: a tempered likelihood early in
+            training: the noise is `noise_anneal_factor` times the model's at the start
+            and falls geometrically to it over `noise_anneal_epochs` epochs (0: off).
+            Validation always uses the model's own noise.
         prior_rate: with `[model] learned_prior`, the prior moves this fraction of the
             way to each batch's moment-matched prior after every step (a running
             average over about `1 / prior_rate` batches; `moment_matched_prior`).
@@ -189,6 +193,8 @@ class TrainConfig(eqx.Module):
     kl_weight: float = 1.0
     kl_warmup_epochs: float = 0.0
     prior_rate: float = 0.05
+    noise_anneal_epochs: float = 0.0
+    noise_anneal_factor: float = 10.0
     seed: int = 0
     warm_start: bool = True
     skip_failed_windows: bool = True
@@ -203,6 +209,13 @@ class TrainConfig(eqx.Module):
         _positive("train", "learning_rate", self.learning_rate)
         _positive("train", "clip_value", self.clip_value)
         _positive("train", "solver_atol", self.solver_atol)
+        if not isinstance(self.noise_anneal_epochs, int | float) or self.noise_anneal_epochs < 0:
+            raise ConfigError(
+                f"[train] noise_anneal_epochs: must be >= 0, got {self.noise_anneal_epochs!r}"
+            )
+        f = self.noise_anneal_factor
+        if isinstance(f, bool) or not isinstance(f, int | float) or not f >= 1:
+            raise ConfigError(f"[train] noise_anneal_factor: must be >= 1, got {f!r}")
         if not isinstance(self.prior_rate, int | float) or not 0 < self.prior_rate <= 1:
             raise ConfigError(f"[train] prior_rate: must be in (0, 1], got {self.prior_rate!r}")
         if not isinstance(self.kl_weight, int | float) or self.kl_weight < 0:

@@ -192,10 +192,12 @@ def negative_elbo(
     *,
     key: PRNGKeyArray,
     kl_weight: float | Float[Array, ""] = 1.0,
+    noise_scale: float | Float[Array, ""] = 1.0,
 ) -> tuple[Float[Array, ""], LossTerms]:
     """Mean negative ELBO over the windows whose solves converged, and the per-window
     terms. Differentiable in `model` (its networks, prior weights and, when learned, its
-    observation noise). `kl_weight` scales the KL term (a warm-up).
+    observation noise). `kl_weight` scales the KL term (a warm-up); `noise_scale`
+    multiplies the likelihood's noise (a tempered likelihood early in training).
 
     One reparameterised sample of `z` per window and component; the `K` components are
     summed exactly (enumerated, weighted by `q(c | y)`), so every term is
@@ -215,9 +217,10 @@ def negative_elbo(
     # Replaced where unused so that no NaN of a failed solve can leak into the gradient
     # through the masked branch.
     y_hat = jnp.where(used[:, None, None], pred.observations, y[:, None])
-    nll = jax.vmap(
-        lambda yy, yh: gaussian_nll(jnp.broadcast_to(yy, yh.shape), yh, model.noise_std)
-    )(y, y_hat)  # (B, K)
+    noise = model.noise_std * noise_scale
+    nll = jax.vmap(lambda yy, yh: gaussian_nll(jnp.broadcast_to(yy, yh.shape), yh, noise))(
+        y, y_hat
+    )  # (B, K)
     recon = jnp.sum(w * nll, axis=1)
     p_mean, p_std = model.prior_gaussians
     kl_z = jax.vmap(jax.vmap(gaussian_kl), in_axes=(0, 0, None, None))(mean, std, p_mean, p_std)

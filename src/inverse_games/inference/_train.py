@@ -65,22 +65,36 @@ def _replace_nets(model: StructuredVAE, nets) -> StructuredVAE:
     return eqx.tree_at(_nets, model, nets)
 
 
-def _loss(nets, model, batch, observation_model, key, kl_weight):
+def _loss(nets, model, batch, observation_model, key, kl_weight, noise_scale):
     return negative_elbo(
-        _replace_nets(model, nets), batch, observation_model, key=key, kl_weight=kl_weight
+        _replace_nets(model, nets),
+        batch,
+        observation_model,
+        key=key,
+        kl_weight=kl_weight,
+        noise_scale=noise_scale,
     )
 
 
 @eqx.filter_jit
 def _train_step(
-    model, opt_state, batch, key, lr, observation_model, optimizer, kl_weight, prior_rate
+    model,
+    opt_state,
+    batch,
+    key,
+    lr,
+    observation_model,
+    optimizer,
+    kl_weight,
+    prior_rate,
+    noise_scale=1.0,
 ):
     # Only the networks (and a learned noise) are trained: the normaliser and the box are
     # data. The learning rate and the KL weight are arguments (schedules are evaluated on
     # the host), so that one compiled step serves every schedule and run length.
     nets = _nets(model)
     (loss, terms), grads = eqx.filter_value_and_grad(_loss, has_aux=True)(
-        nets, model, batch, observation_model, key, kl_weight
+        nets, model, batch, observation_model, key, kl_weight, noise_scale
     )
     updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(nets, eqx.is_inexact_array))
     updates = jax.tree_util.tree_map(lambda u: -lr * u, updates)
@@ -118,6 +132,16 @@ def kl_weight(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
     if ramp <= 0:
         return config.kl_weight
     return config.kl_weight * min(1.0, (step + 1) / ramp)
+
+
+def noise_scale(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
+    """The factor on the likelihood's noise at global step `step`: `noise_anneal_factor`
+    at the start, falling geometrically to 1 over `noise_anneal_epochs` epochs."""
+    ramp = config.noise_anneal_epochs * steps_per_epoch
+    if ramp <= 0 or config.noise_anneal_factor == 1:
+        return 1.0
+    t = min(1.0, step / ramp)
+    return float(config.noise_anneal_factor ** (1.0 - t))
 
 
 def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
@@ -408,6 +432,7 @@ def train(
                 global_step = epoch * steps_per_epoch + step
                 lr = learning_rate(train_config, steps_per_epoch, global_step)
                 beta = kl_weight(train_config, steps_per_epoch, global_step)
+                scale = noise_scale(train_config, steps_per_epoch, global_step)
                 model, opt_state, loss, terms = _train_step(
                     model,
                     opt_state,
@@ -418,6 +443,7 @@ def train(
                     optimizer,
                     jnp.asarray(beta, dtype),
                     jnp.asarray(train_config.prior_rate, dtype),
+                    jnp.asarray(scale, dtype),
                 )
                 if not np.isfinite(float(loss)):
                     raise ValueError(
