@@ -15,14 +15,22 @@ Writes bench/results/evaluate.json with
   `study_1500_min_extrapolated` (linear in the trials) instead.
 - collision_rates: `{group: {planner: {"rate", "ci", "trials"}}}` from its summary, plus
   the per-planner wall seconds of the chunks and the group sizes.
+- s1_study (with `--s1`): `inverse-games evaluate --group S1 --group-trials 400`
+  (bench/configs/s1_study.toml: every planner and B-PinE's options on the same S1
+  trials): `{"trials", "screened", "planners": {name: {"rate", "ci", "trials"}},
+  "paired_p": {name: p against B-PinE}, "paired": {name: the whole comparison}}`; and
+  `s1_exact`, the same for the exact-belief planner on the first `--exact-trials` S1
+  trials of the same screening (bench/configs/s1_exact.toml).
 
 Usage: python bench/evaluate.py [--study DIR] [--workers 2] [--skip-study]
+       [--s1 DIR] [--exact-trials 120] [--run RUN]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -131,11 +139,57 @@ def study(folder: Path, workers: int, skip: bool) -> dict:
     }
 
 
+def _evaluate(args: list[str]) -> None:
+    cmd = [
+        sys.executable,
+        "-c",  # the installed command's entry point (`-m` of a submodule warns)
+        "import sys; from inverse_games.cli import main; sys.exit(main())",
+        "evaluate",
+        *args,
+    ]
+    subprocess.run(cmd, check=True)
+
+
+def group_study(folder: Path, run: str, config: Path, target: int, workers: int) -> dict:
+    """An S1 study (run first if its folder has no summary) and its S1 figures."""
+    if not (folder / "study" / "summary.json").is_file():
+        _evaluate(
+            ["--run", run, "--group", "S1", "--group-trials", str(target), "--config", str(config)]
+            + ["--workers", str(workers), "--out", str(folder), "--quiet"]
+        )
+    group = json.loads((folder / "group.json").read_text())
+    summary = json.loads((folder / "study" / "summary.json").read_text())
+    s1 = summary["S1"]
+    return {
+        "trials": s1["GT"]["trials"],
+        "screened": group["screened"],
+        "chosen": len(group["trial_ids"]),
+        "regrouped": len(group["regrouped"]),
+        "threshold": group["threshold"],
+        "planners": {
+            p: {
+                "rate": s["rate"],
+                "ci": s["ci"],
+                "trials": s["trials"],
+                "collisions": s["collisions"],
+            }
+            for p, s in s1.items()
+        },
+        "paired_p": {p: s["paired"]["p"] for p, s in s1.items() if "paired" in s},
+        "paired": {p: s["paired"] for p, s in s1.items() if "paired" in s},
+        "other_group_trials": {g: per["GT"]["trials"] for g, per in summary.items() if g != "S1"},
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--study", type=Path, default=HERE / "data" / "study1500")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--skip-study", action="store_true")
+    parser.add_argument("--s1", type=Path, default=None, help="S1 study folder (run if new)")
+    parser.add_argument("--exact-trials", type=int, default=120)
+    parser.add_argument("--s1-trials", type=int, default=400)
+    parser.add_argument("--run", default="pretrained:intersection")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from solver import machine
@@ -145,6 +199,23 @@ def main() -> None:
         **step_timings(),
         **study(args.study, args.workers, args.skip_study),
     }
+    if args.s1 is not None:
+        configs = HERE / "configs"
+        results["s1_study"] = group_study(
+            args.s1, args.run, configs / "s1_study.toml", args.s1_trials, args.workers
+        )
+        exact = args.s1.with_name(args.s1.name + "-exact")
+        if not (exact / "screen.json").is_file():  # the same screening serves it
+            exact.mkdir(parents=True, exist_ok=True)
+            shutil.copy(args.s1 / "screen.json", exact / "screen.json")
+            shutil.copytree(args.s1 / "screen", exact / "screen")
+        results["s1_exact"] = group_study(
+            exact,
+            args.run,
+            configs / "s1_exact.toml",
+            args.exact_trials,
+            args.workers,
+        )
     out = HERE / "results" / "evaluate.json"
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(results, indent=1) + "\n")

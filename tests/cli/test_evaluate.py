@@ -12,7 +12,10 @@ from inverse_games.cli import main
         (["--run", "/no/such/run"], "/no/such/run"),
         (["--run", "pretrained:nope"], "no pretrained run 'nope'"),
         (["--run", "pretrained:intersection", "--trials", "0"], "[study] trials"),
-        (["--run", "pretrained:intersection", "--planners", "GT,Oracle"], "unknown ['Oracle']"),
+        (
+            ["--run", "pretrained:intersection", "--planners", "GT,Oracle"],
+            "unknown planner 'Oracle'",
+        ),
         (["--run", "pretrained:intersection", "--workers", "0"], "--workers must be >= 1"),
         (
             ["--run", "pretrained:intersection", "--config", "/no/such.toml"],

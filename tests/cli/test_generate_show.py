@@ -22,7 +22,7 @@ import inverse_games.data._generate as gen  # noqa: E402
 import inverse_games.data._shards as shards  # noqa: E402
 from inverse_games.cli import main  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
-from inverse_games.scenarios import Highway  # noqa: E402
+from inverse_games.scenarios import Highway, Intersection  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -145,7 +145,8 @@ def test_generate_help_shows_the_defaults(capsys):
         "number of episodes (default: 700)",
         "random seed (default: 0)",
         "(default: 0.2)",
-        "(default: 0.0)",
+        f"(default: the scenario's sensor_noise: intersection {Intersection().sensor_noise}, "
+        f"highway {Highway().sensor_noise} m/s",
         f"each at most {gen.MAX_CHUNK} episodes and at most 1/{gen.MIN_CHUNKS} of the dataset",
         "700 episodes -> 4 x 175",
         "Ctrl-C loses at most the chunks in flight, one per worker",

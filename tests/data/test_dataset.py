@@ -30,8 +30,17 @@ from inverse_games.data import (  # noqa: E402
 )
 from inverse_games.scenarios import Highway, Intersection  # noqa: E402
 
+# The reference is noise-free (an explicit 0.0) so that noise tests can subtract it.
 SETTINGS = dict(
-    episodes=6, chunk=2, steps=20, window=5, stride=1, val_fraction=1 / 3, seed=0, progress=False
+    episodes=6,
+    chunk=2,
+    steps=20,
+    window=5,
+    stride=1,
+    val_fraction=1 / 3,
+    seed=0,
+    observation_noise=0.0,
+    progress=False,
 )
 WINDOWS_PER_EPISODE = SETTINGS["steps"] - SETTINGS["window"] + 1
 
@@ -468,3 +477,9 @@ def test_observation_noise_has_the_requested_std_and_is_deterministic(reference,
     assert (noise != 0).all()
     assert abs(noise.std() - std) < 0.1 * std  # 960 samples: ~2.3% standard error
     assert abs(noise.mean()) < 0.15 * std
+
+
+def test_default_observation_noise_is_the_scenarios_sensor_noise(tmp_path):
+    scenario = Highway()
+    folder = make(tmp_path / "default", scenario, episodes=3, steps=6, observation_noise=None)
+    assert load_dataset(folder).summary()["observation_noise"] == scenario.sensor_noise > 0

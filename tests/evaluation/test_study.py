@@ -386,9 +386,9 @@ def test_group_study_screens_until_enough_and_runs_those_trials(run, tmp_path, m
     rows = [
         r for f in sorted((tmp_path / "g" / "screen").glob("*.csv")) for r in read_trials_csv(f)
     ]
-    s3 = [r["trial"] for r in rows if r["group"] == "S3"]
+    s3 = [r["trial"] for r in rows if r["group"] == "S3"][:2]
     group = json.loads((tmp_path / "g" / "group.json").read_text())
-    assert len(s3) >= 2 and group["trial_ids"] == s3 and screen["found"]["screened"] == len(rows)
+    assert len(s3) == 2 and group["trial_ids"] == s3 and screen["found"]["screened"] == len(rows)
     assert group["threshold"] == min(r["min_distance"] for r in rows)
     study = read_trials_csv(tmp_path / "g" / "study" / "trials.csv")
     assert sorted({r["trial"] for r in study}) == sorted(s3)

@@ -180,7 +180,7 @@ def toy_model():
     is all BP-MLE needs of it."""
     config = VAEConfig(latent_dim=2, encoder_widths=(8,), decoder_widths=(8,))
     k = TOY.horizon * 2
-    return StructuredVAE(config, jnp.zeros(k), jnp.ones(k), TOY.hidden_box, key=KEY)
+    return StructuredVAE(config, jnp.zeros(k), jnp.ones(k), TOY.hidden_box, key=KEY, noise=0.05)
 
 
 def test_first_estimates_are_uniform_or_a_prior_sample(toy_model):
@@ -292,6 +292,7 @@ def test_bad_planner_setup_is_rejected_with_a_clear_error(toy_model):
         jnp.ones(8),
         ((-1.0, -1.0), (1.0, 1.0)),
         key=KEY,
+        noise=0.05,
     )
     with pytest.raises(ValueError, match="2-dim hidden parameters, the scenario's are 1-dim"):
         MaximumLikelihood.from_prior(TOY, wrong)

@@ -67,10 +67,10 @@ def screen_trials(
 ) -> dict:
     """Run GT on trials `0, 1, 2, ...` in chunks of `chunk` (`workers` chunks at a time)
     until `target` of them fall in `group`; resumable (finished chunks are kept in
-    `out/screen/`, checked by checksum). Returns `{"group", "trial_ids" (every screened
-    trial of the group, in order), "screened" (trials run), "threshold" (the smallest
-    GT minimum distance of all of them)}`; `StudyError` if `max_trials` do not hold
-    enough."""
+    `out/screen/`, checked by checksum; a screening done for a larger target serves a
+    smaller one). Returns `{"group", "trial_ids" (the first `target` trials of the
+    group, in order), "screened" (trials run), "threshold" (the smallest GT minimum
+    distance of all of them)}`; `StudyError` if `max_trials` do not hold enough."""
     out = Path(out)
     (out / "screen").mkdir(parents=True, exist_ok=True)
     config = StudyConfig(trials=max_trials, seed=seed, chunk=chunk, planners=("GT",), steps=steps)
@@ -134,7 +134,7 @@ def screen_trials(
     gt = [r for c in sorted(rows_of) for r in rows_of[c] if r["planner"] == "GT"]
     result = {
         "group": group,
-        "trial_ids": found(),
+        "trial_ids": found()[:target],
         "screened": len(gt),
         "threshold": min(float(r["min_distance"]) for r in gt),
     }

@@ -41,8 +41,10 @@ class VAEConfig(eqx.Module):
             scale (the paper's: `N(0, I)`).
         decoder_output: how the decoder's output becomes `theta`: `"tanh"` (the
             paper's: squashed into the hidden box, whose edges it approaches with a
-            vanishing gradient) or `"affine"` (the box's centre plus its half-width
-            times the output: not bounded, no saturation).
+            vanishing gradient), `"affine"` (the box's centre plus its half-width
+            times the output: not bounded, no saturation) or `"clip"` (affine, clipped
+            to the box, with the gradient of the unclipped map: bounded, and a goal
+            pressed against an edge still feels the likelihood's pull back inside).
         encoder_widths: hidden widths of the encoder MLP (ReLU), `(128, 128)`; its output
             layer gives the mean and the standard deviation (softplus + `min_scale`) of
             `q(z | y)`.
@@ -118,9 +120,9 @@ class VAEConfig(eqx.Module):
             for w in widths:
                 _positive_int("model", name, w)
         _positive("model", "min_scale", self.min_scale)
-        if self.decoder_output not in ("tanh", "affine"):
+        if self.decoder_output not in ("tanh", "affine", "clip"):
             raise ConfigError(
-                f"[model] decoder_output: 'tanh' or 'affine', got {self.decoder_output!r}"
+                f"[model] decoder_output: 'tanh', 'affine' or 'clip', got {self.decoder_output!r}"
             )
         if self.likelihood not in LIKELIHOODS:
             raise ConfigError(

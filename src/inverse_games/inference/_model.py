@@ -58,8 +58,9 @@ class StructuredVAE(eqx.Module):
         encoder: MLP `(obs_dim,) -> (K (2 L + 1),)`: per component the mean and
             pre-softplus scale of `q(z | y, c)`, and the logit of `q(c | y)`.
         decoder: MLP `(L + K,) -> (d,)` (input `z` and the one-hot `c`; `(L,)` for
-            `K = 1`), squashed by tanh into `[lower, upper]` (or, with `squash` off,
-            mapped affinely: `-1 .. 1` to `lower .. upper`).
+            `K = 1`), squashed by tanh into `[lower, upper]`, or mapped affinely
+            (`-1 .. 1` to `lower .. upper`), clipped or not (`output`,
+            `VAEConfig.decoder_output`).
         prior_logits: `(K,)` log weights of the prior's components (learned).
         prior_means, prior_log_stds: `(K, L)` each component's Gaussian `p(z | c)`
             (`N(0, I)` unless `learn_prior`; `prior_gaussians`).
@@ -99,7 +100,7 @@ class StructuredVAE(eqx.Module):
     learn_noise: bool = eqx.field(static=True)
     min_noise: float = eqx.field(static=True)
     learn_prior: bool = eqx.field(static=True)
-    squash: bool = eqx.field(static=True)
+    output: str = eqx.field(static=True)
 
     def __init__(
         self,
@@ -134,7 +135,7 @@ class StructuredVAE(eqx.Module):
         self.prior_means = jnp.zeros((n_c, n_l), obs_mean.dtype)
         self.prior_log_stds = jnp.zeros((n_c, n_l), obs_mean.dtype)
         self.learn_prior = config.learned_prior
-        self.squash = config.decoder_output == "tanh"
+        self.output = config.decoder_output
         self.obs_mean, self.obs_std = obs_mean, obs_std
         self.lower, self.upper = lower, upper
         self.latent_dim = n_l
@@ -143,6 +144,11 @@ class StructuredVAE(eqx.Module):
         self.learn_noise = config.likelihood == "learned"
         self.min_noise = config.min_noise if self.learn_noise else 0.0
         if noise is None:
+            if config.likelihood == "noise" and config.likelihood_noise is None:
+                raise ValueError(
+                    "StructuredVAE: config.likelihood = 'noise' uses the data's observation "
+                    "noise; pass noise= (its standard deviation) or set likelihood_noise"
+                )
             noise = initial_noise(config, 0.0, obs_std)
         noise = jnp.broadcast_to(jnp.asarray(noise, obs_std.dtype), obs_std.shape)
         if not bool(jnp.all(noise > self.min_noise)):
@@ -219,8 +225,12 @@ class StructuredVAE(eqx.Module):
         if self.components > 1:
             x = jnp.concatenate([z, jax.nn.one_hot(c, self.components, dtype=z.dtype)])
         out = self.decoder(x)
-        a = jnp.tanh(out) if self.squash else out
-        return self.lower + (self.upper - self.lower) * 0.5 * (a + 1.0)
+        if self.output == "tanh":
+            out = jnp.tanh(out)
+        elif self.output == "clip":
+            # Straight through: the value is clipped, the gradient is the identity's.
+            out = out + jax.lax.stop_gradient(jnp.clip(out, -1.0, 1.0) - out)
+        return self.lower + (self.upper - self.lower) * 0.5 * (out + 1.0)
 
     def _sample(self, log_w, means, stds, n, key):
         k_c, k_z = jax.random.split(key)
