@@ -169,6 +169,14 @@ class TrainConfig(eqx.Module):
         prior_rate: with `[model] learned_prior`, the prior moves this fraction of the
             way to each batch's moment-matched prior after every step (a running
             average over about `1 / prior_rate` batches; `moment_matched_prior`).
+        sleep_weight, sleep_spread: the encoder also learns to recover latents from
+            windows the model simulates near its own estimates (`sleep_loss`: neural
+            posterior estimation with a local proposal whose smallest standard deviation
+            is `sleep_spread` prior standard deviations), weighted by `sleep_weight`
+            against the negative ELBO (0: off). It costs one more forward solve per
+            window and segment. Why: with a sharp likelihood the ELBO's gradient barely
+            moves the encoder along weakly identified directions (the intersection's
+            along-track goal); see `inverse_games.inference._sleep`.
         seed: seeds initialisation, shuffling and the reparameterisation noise.
         warm_start: keep each window's last equilibrium and start its next solve there.
         skip_failed_windows: leave out windows with a failed simulation step.
@@ -197,6 +205,8 @@ class TrainConfig(eqx.Module):
     prior_rate: float = 0.05
     noise_anneal_epochs: float = 0.0
     noise_anneal_factor: float = 10.0
+    sleep_weight: float = 0.0
+    sleep_spread: float = 0.5
     seed: int = 0
     warm_start: bool = True
     skip_failed_windows: bool = True
@@ -220,6 +230,10 @@ class TrainConfig(eqx.Module):
             raise ConfigError(f"[train] noise_anneal_factor: must be >= 1, got {f!r}")
         if not isinstance(self.prior_rate, int | float) or not 0 < self.prior_rate <= 1:
             raise ConfigError(f"[train] prior_rate: must be in (0, 1], got {self.prior_rate!r}")
+        for name in ("sleep_weight", "sleep_spread"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
+                raise ConfigError(f"[train] {name}: must be a number >= 0, got {v!r}")
         if not isinstance(self.kl_weight, int | float) or self.kl_weight < 0:
             raise ConfigError(f"[train] kl_weight: must be >= 0, got {self.kl_weight!r}")
         if not isinstance(self.kl_warmup_epochs, int | float) or self.kl_warmup_epochs < 0:

@@ -43,6 +43,7 @@ from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
 from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
 from ._elbo import Batch, GameObservationModel, negative_elbo
 from ._model import StructuredVAE, initial_noise, moment_matched_prior
+from ._sleep import sleep_loss
 
 _SUMS = ("loss", "reconstruction", "kl", "used", "failed", "valid", "iterations")
 
@@ -65,15 +66,23 @@ def _replace_nets(model: StructuredVAE, nets) -> StructuredVAE:
     return eqx.tree_at(_nets, model, nets)
 
 
-def _loss(nets, model, batch, observation_model, key, kl_weight, noise_scale):
-    return negative_elbo(
-        _replace_nets(model, nets),
+def _loss(nets, model, batch, observation_model, key, kl_weight, noise_scale, sleep):
+    model = _replace_nets(model, nets)
+    k_wake, k_sleep = jax.random.split(key)
+    loss, terms = negative_elbo(
+        model,
         batch,
         observation_model,
-        key=key,
+        key=k_wake if sleep else key,
         kl_weight=kl_weight,
         noise_scale=noise_scale,
     )
+    if sleep:  # (weight, spread): a Python tuple, so this branch is resolved at trace time
+        weight, spread = sleep
+        loss = loss + weight * sleep_loss(
+            model, batch, observation_model, terms, key=k_sleep, spread=spread
+        )
+    return loss, terms
 
 
 @eqx.filter_jit
@@ -88,13 +97,14 @@ def _train_step(
     kl_weight,
     prior_rate,
     noise_scale=1.0,
+    sleep=(),
 ):
     # Only the networks (and a learned noise) are trained: the normaliser and the box are
     # data. The learning rate and the KL weight are arguments (schedules are evaluated on
     # the host), so that one compiled step serves every schedule and run length.
     nets = _nets(model)
     (loss, terms), grads = eqx.filter_value_and_grad(_loss, has_aux=True)(
-        nets, model, batch, observation_model, key, kl_weight, noise_scale
+        nets, model, batch, observation_model, key, kl_weight, noise_scale, sleep
     )
     updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(nets, eqx.is_inexact_array))
     updates = jax.tree_util.tree_map(lambda u: -lr * u, updates)
@@ -390,6 +400,11 @@ def train(
         run = _fresh_run(dataset, setup)
     train_cache, val_cache = (np.array(c) for c in caches)
     obs_model = observation_model(setup.scenario, model_config, train_config)
+    sleep = (
+        (float(train_config.sleep_weight), float(train_config.sleep_spread))
+        if train_config.sleep_weight > 0
+        else ()
+    )
     base = jax.random.PRNGKey(train_config.seed)
     steps_done = 0
     best = min((h["val_loss"] for h in run["history"]), default=np.inf)
@@ -444,6 +459,7 @@ def train(
                     jnp.asarray(beta, dtype),
                     jnp.asarray(train_config.prior_rate, dtype),
                     jnp.asarray(scale, dtype),
+                    sleep,
                 )
                 if not np.isfinite(float(loss)):
                     raise ValueError(
