@@ -259,9 +259,14 @@ def test_presets_and_the_likelihood_settings(tmp_path):
         path.write_text(f"[model]\n{text}\n")
         with pytest.raises(ConfigError, match=words):
             load_config(path)
-    path.write_text("[train]\nkl_warmup_epochs = -1\n")
-    with pytest.raises(ConfigError, match="kl_warmup_epochs: must be >= 0"):
-        load_config(path)
+    for text, words in [
+        ("kl_warmup_epochs = -1", "kl_warmup_epochs: must be >= 0"),
+        ("sleep_weight = -0.5", "sleep_weight: must be a number >= 0"),
+        ("sleep_spread = true", "sleep_spread: must be a number >= 0"),
+    ]:
+        path.write_text(f"[train]\n{text}\n")
+        with pytest.raises(ConfigError, match=words):
+            load_config(path)
     old = {"version": 1, "config": {"model": {"likelihood_noise": None}, "train": {}}}
     model, _ = config_from_dict(upgraded_config(old))
     assert model == VAEConfig.preset("authors")

@@ -1,11 +1,14 @@
 """Structured VAEs: learn a belief over hidden game parameters from unlabelled windows.
 
-Encoder `q(z | y)`, prior `N(0, I)`, decoder `z -> theta` into the scenario's box of
-hidden parameters, and a game-informed likelihood (solve the game with `theta`, observe
-the equilibrium). `train` fits it through the differentiable solver; `load_run` opens a
-trained run whose `model.sample_posterior(y, n, key=...)` samples the posterior with no
-game solve. `reference_posteriors` computes exact grid posteriors (true prior x game
-likelihood) to measure learned ones against (`energy_distance`, `mode_mass`).
+Encoder `q(c, z | y)`, a prior with `K` learned Gaussian components (or the paper's
+`N(0, I)`), decoder `z -> theta` into the scenario's box of hidden parameters, and a
+game-informed likelihood (solve the game with `theta`, observe the equilibrium). `train`
+fits it through the differentiable solver (optionally with a local sleep phase,
+`sleep_loss`); `refit` then refits the prior and the encoder by amortised EM with
+simulated windows (no gradient through the solver); `load_run` opens a trained run whose
+`model.sample_posterior(y, n, key=...)` samples the posterior with no game solve.
+`reference_posteriors` computes exact grid posteriors (true prior x game likelihood) to
+measure learned ones against (`energy_distance`, `mode_mass`, `prior_report`).
 """
 
 from ._checkpoint import RunError
@@ -31,7 +34,9 @@ from ._reference import (
     log_prior_density,
 )
 from ._reference_cache import ReferencePosteriors, reference_posteriors
+from ._refit import SimulatedPairs, em_prior, fit_encoder, refit, simulate_pairs
 from ._run import TrainedRun, load_run, pretrained
+from ._sleep import sleep_loss
 from ._train import train
 
 __all__ = [
@@ -73,4 +78,10 @@ __all__ = [
     "negative_elbo",
     "pretrained",
     "train",
+    "SimulatedPairs",
+    "em_prior",
+    "fit_encoder",
+    "refit",
+    "simulate_pairs",
+    "sleep_loss",
 ]

@@ -27,7 +27,7 @@ LIKELIHOODS = ("noise", "learned", "authors")
 
 
 class VAEConfig(eqx.Module):
-    """Sizes and likelihood of a structured VAE (defaults: the authors' intersection model,
+    """Sizes and likelihood of a structured VAE (the authors' intersection sizes,
     ../shared/reference/experiment_settings.md).
 
     Attributes:
