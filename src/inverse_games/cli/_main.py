@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from .._parallel import TaskError
-from . import _demo, _evaluate, _generate, _posterior, _show, _train
+from . import _demo, _evaluate, _generate, _posterior, _refit, _show, _train
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -39,6 +39,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     _train.add_arguments(tr)
     tr.set_defaults(run=_train.run)
+    rf = sub.add_parser(
+        "refit",
+        help="refit a trained run's prior and encoder by amortised EM (resumable)",
+        description="Amortised EM on a trained run: each round simulates one window per "
+        "training window from the learned prior, fits the encoder to recover their latents "
+        "(no gradient through the solver) and moment-matches the prior to the encoder's "
+        "posteriors of the real windows. The model is written after every round; the same "
+        "command resumes, and more --rounds continue.",
+    )
+    _refit.add_arguments(rf)
+    rf.set_defaults(run=_refit.run)
     post = sub.add_parser("posterior", help="plot a trained run's posterior along one episode")
     _posterior.add_arguments(post)
     post.set_defaults(run=_posterior.run)
@@ -58,6 +69,7 @@ def _parser() -> argparse.ArgumentParser:
 _RESUME = {
     "generate": "; the shards written so far are kept: run the same command again to resume",
     "train": "; a checkpoint was written: run the same command again to resume",
+    "refit": "; the rounds finished are kept: run the same command again to resume",
     "evaluate": "; finished chunks are kept: run the same command again to resume",
 }
 

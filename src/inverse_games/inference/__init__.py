@@ -35,6 +35,7 @@ from ._reference import (
 )
 from ._reference_cache import ReferencePosteriors, reference_posteriors
 from ._refit import SimulatedPairs, em_prior, fit_encoder, refit, simulate_pairs
+from ._refit_run import refit_run
 from ._run import TrainedRun, load_run, pretrained
 from ._sleep import sleep_loss
 from ._train import train
@@ -82,6 +83,7 @@ __all__ = [
     "em_prior",
     "fit_encoder",
     "refit",
+    "refit_run",
     "simulate_pairs",
     "sleep_loss",
 ]
