@@ -43,22 +43,32 @@ def _setup():
     return model, batch, GameObservationModel(scenario, SemismoothNewton())
 
 
-def _sleep(encoder, model, batch, om, key, spread):
-    model = eqx.tree_at(lambda m: m.encoder, model, encoder)
-    _, terms = negative_elbo(model, batch, om, key=key)
-    return sleep_loss(model, batch, om, terms, key=jax.random.fold_in(key, 1), spread=spread)
+@eqx.filter_jit
+def _wake_terms(model, batch, om, key):
+    return negative_elbo(model, batch, om, key=key)[1]
+
+
+def _parts(m):
+    return (m.encoder, m.decoder, m.prior_means, m.prior_log_stds, m.log_noise)
+
+
+def _sleep(args, model, batch, om, key, spread):
+    """The sleep loss as a function of the model's trained parts and the wake terms."""
+    parts, terms = args
+    return sleep_loss(eqx.tree_at(_parts, model, parts), batch, om, terms, key=key, spread=spread)
+
+
+# One compiled gradient for both tests (the solves make compiling the slow part).
+_sleep_grad = eqx.filter_jit(eqx.filter_value_and_grad(_sleep))
 
 
 def test_only_the_encoder_learns_from_the_sleep_phase():
     model, batch, om = _setup()
-    parts = lambda m: (m.encoder, m.decoder, m.prior_means, m.prior_log_stds, m.log_noise)  # noqa: E731
-
-    def loss(p):
-        m = eqx.tree_at(parts, model, p)
-        _, terms = negative_elbo(m, batch, om, key=jax.random.PRNGKey(0))
-        return sleep_loss(m, batch, om, terms, key=jax.random.PRNGKey(1), spread=1.0)
-
-    grads = eqx.filter_jit(eqx.filter_grad(loss))(parts(model))
+    terms = _wake_terms(model, batch, om, jax.random.PRNGKey(0))
+    # The wake terms are differentiated too: in training they come from the same graph.
+    _, (grads, g_terms) = _sleep_grad(
+        (_parts(model), terms), model, batch, om, jax.random.PRNGKey(1), 1.0
+    )
     flat = [
         np.concatenate(
             [np.ravel(x) for x in jax.tree_util.tree_leaves(eqx.filter(g, eqx.is_array))]
@@ -68,24 +78,30 @@ def test_only_the_encoder_learns_from_the_sleep_phase():
     assert np.all(np.isfinite(flat[0])) and np.max(np.abs(flat[0])) > 1e-3
     for name, g in zip(("decoder", "prior means", "prior scales", "noise"), flat[1:], strict=True):
         assert np.all(g == 0), f"the sleep phase moved the {name}"
+    for g in jax.tree_util.tree_leaves(eqx.filter(g_terms, eqx.is_inexact_array)):
+        assert np.all(np.asarray(g) == 0), "a gradient reached the wake step's terms"
 
 
 def test_encoder_trained_by_the_sleep_phase_recovers_simulated_latents():
     model, batch, om = _setup()
     spread = 1.0
-    step_grad = eqx.filter_jit(eqx.filter_value_and_grad(_sleep))
     steps = 1500
     opt = optax.adam(optax.cosine_decay_schedule(1e-2, steps))
-    encoder = model.encoder
-    state = opt.init(eqx.filter(encoder, eqx.is_array))
+    state = opt.init(eqx.filter(model.encoder, eqx.is_array))
     for i in range(steps):
-        _, g = step_grad(encoder, model, batch, om, jax.random.PRNGKey(100 + i), spread)
-        updates, state = opt.update(g, state)
-        encoder = eqx.apply_updates(encoder, updates)
-    trained = eqx.tree_at(lambda m: m.encoder, model, encoder)
+        key = jax.random.PRNGKey(100 + i)
+        # The proposal follows the encoder being trained, as in `train`.
+        terms = _wake_terms(model, batch, om, key)
+        _, (grads, _) = _sleep_grad(
+            (_parts(model), terms), model, batch, om, jax.random.fold_in(key, 1), spread
+        )
+        updates, state = opt.update(grads[0], state)
+        model = eqx.tree_at(lambda m: m.encoder, model, eqx.apply_updates(model.encoder, updates))
+    trained = model
+    untrained, _, _ = _setup()
 
     # Fresh simulated pairs: latents around the trained encoder's estimates, as in training.
-    _, terms = negative_elbo(trained, batch, om, key=jax.random.PRNGKey(7))
+    terms = _wake_terms(trained, batch, om, jax.random.PRNGKey(7))
     z = terms.means[:, 0] + spread * jax.random.normal(jax.random.PRNGKey(8), (16, 1))
     pred = om.predict(batch, jax.vmap(trained.decode)(z, jnp.zeros(16, int))[:, None])
     y = pred.observations[:, 0] + NOISE * jax.random.normal(jax.random.PRNGKey(9), (16, 8))
@@ -104,5 +120,5 @@ def test_encoder_trained_by_the_sleep_phase_recovers_simulated_latents():
     ratio = np.asarray(std[:, 0, 0]) / exact_std
     assert 0.5 < np.median(ratio) < 2.0, ratio
     # Untrained, the encoder is nowhere near.
-    _, mean0, _ = jax.vmap(model.encode)(y)
+    _, mean0, _ = jax.vmap(untrained.encode)(y)
     assert np.median(np.abs(np.asarray(mean0[:, 0, 0] - z[:, 0]))) > 0.3

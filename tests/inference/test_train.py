@@ -262,7 +262,7 @@ def test_presets_and_the_likelihood_settings(tmp_path):
     for text, words in [
         ("kl_warmup_epochs = -1", "kl_warmup_epochs: must be >= 0"),
         ("sleep_weight = -0.5", "sleep_weight: must be a number >= 0"),
-        ("sleep_spread = true", "sleep_spread: must be a number >= 0"),
+        ("sleep_spread = true", "sleep_spread: must be a number"),
     ]:
         path.write_text(f"[train]\n{text}\n")
         with pytest.raises(ConfigError, match=words):

@@ -54,6 +54,9 @@ def sleep_loss(
     (module docstring). `terms` are the wake step's (`negative_elbo`): its posteriors
     centre the proposal and its equilibria warm-start the solves. `spread`: the proposal's
     smallest standard deviation per latent axis, in units of the prior component's."""
+    # Nothing of the wake step is learned through here: its posteriors only centre the
+    # proposal and its equilibria only warm-start the solves.
+    terms = jax.lax.stop_gradient(terms)
     k_c, k_z, k_y = jax.random.split(key, 3)
     c = jax.random.categorical(k_c, terms.log_weights)  # (B,)
     _, prior_std = model.prior_gaussians
