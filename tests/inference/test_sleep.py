@@ -88,10 +88,11 @@ def test_encoder_trained_by_the_sleep_phase_recovers_simulated_latents():
     steps = 1500
     opt = optax.adam(optax.cosine_decay_schedule(1e-2, steps))
     state = opt.init(eqx.filter(model.encoder, eqx.is_array))
+    # The proposal is centred on the untrained encoder's estimates (in `train` it follows
+    # the encoder; fixed here, the test checks the regression itself and costs half).
+    terms = _wake_terms(model, batch, om, jax.random.PRNGKey(7))
     for i in range(steps):
         key = jax.random.PRNGKey(100 + i)
-        # The proposal follows the encoder being trained, as in `train`.
-        terms = _wake_terms(model, batch, om, key)
         _, (grads, _) = _sleep_grad(
             (_parts(model), terms), model, batch, om, jax.random.fold_in(key, 1), spread
         )
@@ -100,8 +101,7 @@ def test_encoder_trained_by_the_sleep_phase_recovers_simulated_latents():
     trained = model
     untrained, _, _ = _setup()
 
-    # Fresh simulated pairs: latents around the trained encoder's estimates, as in training.
-    terms = _wake_terms(trained, batch, om, jax.random.PRNGKey(7))
+    # Fresh simulated pairs from the same proposal.
     z = terms.means[:, 0] + spread * jax.random.normal(jax.random.PRNGKey(8), (16, 1))
     pred = om.predict(batch, jax.vmap(trained.decode)(z, jnp.zeros(16, int))[:, None])
     y = pred.observations[:, 0] + NOISE * jax.random.normal(jax.random.PRNGKey(9), (16, 8))
