@@ -111,7 +111,9 @@ def simulate_pairs(
     starts, `Windows.anchors`) and `known`, its component drawn from the model's prior
     and its latent from the prior's Gaussian or, for half the rows, from that Gaussian
     widened `spread` times; solved in chunks of `chunk` windows (the last one wraps
-    round)."""
+    round). The widening is per latent axis: in a latent of many dimensions the widened
+    draws land where the prior has almost no density and get weights near 0 (the
+    regression then learns from the prior's half; `spread = 1` is plain prior draws)."""
     initial_states, known = np.asarray(initial_states), np.asarray(known)
     n = len(initial_states)
     if initial_states.ndim != 3 or known.ndim != 2 or len(known) != n or n == 0:
