@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from ..inference import load_run, refit_run
-    from ..viz import plot_learned_prior
+    from ._train import plot_prior
 
     info = refit_run(
         args.run_dir,
@@ -46,14 +46,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=not args.quiet,
     )
-    trained = load_run(args.run_dir)
-    scenario = trained.scenario
     out = Path(args.run_dir)
-    learned = trained.model.sample_prior(4000, key=jax.random.PRNGKey(0))
-    if scenario.hidden_prior is not None:
-        k = jax.random.split(jax.random.PRNGKey(1), 4000)
-        true = jax.vmap(lambda kk: scenario.hidden_prior.sample(key=kk))(k)
-        plot_learned_prior(scenario, learned, true, out / "prior.png")
+    plot_prior(load_run(out), out / "prior.png")
     rounds = info["refit"]["rounds"]
     print(
         f"{out}: {len(rounds)} refit rounds, prior weights "

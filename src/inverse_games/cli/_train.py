@@ -29,6 +29,22 @@ def _plots(out: Path, run: dict) -> None:
     plot_learning_curve(run["history"], out / "learning_curve.png")
 
 
+def plot_prior(run, path: Path) -> None:
+    """The run's learned prior beside the scenario's true one (4000 samples each), if the
+    scenario has one."""
+    import jax
+
+    from ..viz import plot_learned_prior
+
+    scenario = run.scenario
+    if scenario.hidden_prior is None:
+        return
+    learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(0))
+    k = jax.random.split(jax.random.PRNGKey(1), 4000)
+    true = jax.vmap(lambda kk: scenario.hidden_prior.sample(key=kk))(k)
+    plot_learned_prior(scenario, learned, true, path)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
@@ -39,7 +55,6 @@ def run(args: argparse.Namespace) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from ..inference import load_config, load_run, train
-    from ..viz import plot_learned_prior
 
     model_config = train_config = None
     if args.config is not None:
@@ -57,13 +72,7 @@ def run(args: argparse.Namespace) -> int:
         on_epoch=_plots,
     )
     run = load_run(out)
-    scenario = run.scenario
-    key = jax.random.PRNGKey(0)
-    learned = run.model.sample_prior(4000, key=key)
-    if scenario.hidden_prior is not None:
-        k = jax.random.split(jax.random.PRNGKey(1), 4000)
-        true = jax.vmap(lambda kk: scenario.hidden_prior.sample(key=kk))(k)
-        plot_learned_prior(scenario, learned, true, out / "prior.png")
+    plot_prior(run, out / "prior.png")
     last = info["history"][-1]
     print(
         f"{out}: {last['epoch']} epochs, validation -ELBO {last['val_loss']:.3f} (best at "

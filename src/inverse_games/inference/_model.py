@@ -282,6 +282,15 @@ def initial_noise(model_config: VAEConfig, dataset_noise: float, obs_std) -> np.
     return np.full(obs_std.shape, float(noise))
 
 
+def posterior_log_density(
+    model: StructuredVAE, y: Float[Array, " k"], c: Int[Array, ""], z: Float[Array, " L"]
+) -> Float[Array, ""]:
+    """`log q(c, z | y)` of the model's encoder."""
+    log_w, means, stds = model.encode(y)
+    m, s = means[c], stds[c]
+    return log_w[c] + jnp.sum(-0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi))
+
+
 def moment_matched_prior(
     model: StructuredVAE,
     log_weights: Float[Array, "B K"],

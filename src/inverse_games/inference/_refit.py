@@ -29,6 +29,8 @@ and segment (about a third of a training epoch) and a few seconds of encoder ste
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -37,7 +39,7 @@ import optax
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._elbo import Batch, GameObservationModel
-from ._model import StructuredVAE, moment_matched_prior
+from ._model import StructuredVAE, moment_matched_prior, posterior_log_density
 
 
 class SimulatedPairs(eqx.Module):
@@ -137,19 +139,17 @@ def simulate_pairs(
     return SimulatedPairs(*(jnp.asarray(np.concatenate(p)) for p in zip(*parts, strict=True)))
 
 
-def posterior_log_density(
-    model: StructuredVAE, y: Float[Array, " k"], c: Int[Array, ""], z: Float[Array, " L"]
-) -> Float[Array, ""]:
-    """`log q(c, z | y)` of the model's encoder."""
-    log_w, means, stds = model.encode(y)
-    m, s = means[c], stds[c]
-    return log_w[c] + jnp.sum(-0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi))
-
-
 def _pairs_loss(encoder, model, y, c, z, w):
     model = eqx.tree_at(lambda m: m.encoder, model, encoder)
     log_q = jax.vmap(posterior_log_density, in_axes=(None, 0, 0, 0))(model, y, c, z)
     return -jnp.sum(w * log_q) / jnp.maximum(jnp.sum(w), 1e-12)
+
+
+@functools.lru_cache(maxsize=8)
+def _optimizer(learning_rate: float, steps: int) -> optax.GradientTransformation:
+    # One object per setting: `_fit_step` is compiled once, not once per round.
+    schedule = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05)
+    return optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
 
 
 @eqx.filter_jit
@@ -175,14 +175,13 @@ def fit_encoder(
     ok = np.nonzero(np.asarray(pairs.converged))[0]
     if len(ok) == 0:
         raise ValueError("fit_encoder: no simulated window converged")
-    schedule = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05)
-    optimizer = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
+    optimizer = _optimizer(float(learning_rate), int(steps))
     encoder = model.encoder
     opt_state = optimizer.init(eqx.filter(encoder, eqx.is_array))
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
-    losses = np.empty(steps)
+    losses = []
     size = min(batch_size, len(ok))
-    for s in range(steps):
+    for _ in range(steps):
         idx = jnp.asarray(rng.choice(ok, size, replace=False))
         encoder, opt_state, loss = _fit_step(
             encoder,
@@ -194,8 +193,8 @@ def fit_encoder(
             pairs.weights[idx],
             optimizer,
         )
-        losses[s] = float(loss)
-    return eqx.tree_at(lambda m: m.encoder, model, encoder), losses
+        losses.append(loss)  # kept on the device: no host sync per step
+    return eqx.tree_at(lambda m: m.encoder, model, encoder), np.asarray(jnp.stack(losses))
 
 
 @eqx.filter_jit

@@ -8,7 +8,7 @@ from pathlib import Path
 import jax
 
 from ..data import load_dataset
-from ._checkpoint import RunError, read_run, write_leaves, write_run
+from ._checkpoint import RunError, write_leaves, write_run
 from ._data import check_dataset, dataset_fingerprint, load_windows
 from ._refit import refit
 from ._run import load_run
@@ -38,12 +38,12 @@ def refit_run(
     again from that model. The dataset must be of the run's scenario; it need not be the
     training set (any unlabelled windows of the same game). Returns the run's `run.json`.
     """
-    for name, v in (("rounds", rounds), ("steps", steps), ("seed", seed)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "seed" else 1):
-            raise ValueError(f"refit_run: {name} must be a positive integer, got {v!r}")
+    for name, v, low in (("rounds", rounds, 1), ("steps", steps, 1), ("seed", seed, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"refit_run: {name} must be an integer >= {low}, got {v!r}")
     folder = Path(folder)
     run = load_run(folder)
-    info = read_run(folder)
+    info = run.info  # run.json as load_run read it
     dataset = load_dataset(data)
     check_dataset(dataset, run.scenario)
     settings = {

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from jaxtyping import Float, PRNGKeyArray
 
 from ._elbo import Batch, GameObservationModel, LossTerms
-from ._model import StructuredVAE
+from ._model import StructuredVAE, posterior_log_density
 
 
 def _pick(x, c):
@@ -76,9 +76,5 @@ def sleep_loss(
     )
     # Replaced where unused: no NaN of a failed solve reaches the encoder's gradient.
     y_sim = jax.lax.stop_gradient(jnp.where(used[:, None], y_sim, batch.observations))
-    log_w, means, stds = jax.vmap(model.encode)(y_sim)
-    m, s = _pick(means, c), _pick(stds, c)
-    log_q = _pick(log_w, c) + jnp.sum(
-        -0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi), axis=1
-    )
+    log_q = jax.vmap(posterior_log_density, in_axes=(None, 0, 0, 0))(model, y_sim, c, z)
     return -jnp.sum(jnp.where(used, log_q, 0.0)) / jnp.maximum(jnp.sum(used), 1)
