@@ -310,22 +310,27 @@ def main() -> int:
     dataset = load_dataset(args.data)
     final = load_run(args.run)
     history = final.history
-    p = plateau(history, timing["process_s"])
-    run = load_run(args.run, epoch=p["epoch"])
-    print(f"plateau: epoch {p['epoch']} of {p['epochs_run']}, {p['minutes']:.1f} min")
+    episodes = history[-1].get("method") == "episodes"
+    if episodes:
+        # One pass, no epochs: the time to the model is the whole process.
+        minutes = timing["process_s"] / 60
+        p = {"epoch": 1, "epochs_run": 1, "minutes": minutes, "method": "episodes"}
+        run = final
+        print(f"episodes method: {minutes:.1f} min")
+    else:
+        p = plateau(history, timing["process_s"])
+        run = load_run(args.run, epoch=p["epoch"])
+        print(f"plateau: epoch {p['epoch']} of {p['epochs_run']}, {p['minutes']:.1f} min")
     y = jnp.asarray(load_windows(dataset, "val").observations[0])
     post_ms = time_posterior(run.model, y)
     post32_ms = time_posterior(run.model.astype(jnp.float32), y.astype(jnp.float32))
     print(f"posterior_1000_ms float64 {post_ms:.3f}, float32 {post32_ms:.3f}")
-    steps = time_train_steps(args.run, final, dataset)
-    print(f"train_step_ms {steps}")
     q = prior_quality(run)
     post, chosen, ref = quality(
         run, dataset, args.windows, args.grid, args.run / f"reference-{args.grid}.npz"
     )
     q.update(post)
     print(json.dumps(q, indent=1))
-    failed = np.array([h["train_failed_fraction"] for h in history])
     result = {
         "machine": machine(),
         "dataset": str(args.data),
@@ -333,16 +338,29 @@ def main() -> int:
         "plateau": p,
         "posterior_1000_ms": post32_ms,
         "posterior_1000_ms_float64": post_ms,
-        "train_step_ms": {k: v["ms"] for k, v in steps.items()},
-        "train_step": steps,
-        "warm_start_iterations_saved": 1
-        - steps["warm"]["iterations_mean"] / steps["cold"]["iterations_mean"],
-        "epoch_iterations_mean": [h["train_iterations_mean"] for h in history],
-        "epoch_s": [h["epoch_s"] for h in history],
-        "failed_solve_fraction": float(np.mean(failed)),
-        "failed_solve_fraction_at_plateau": float(failed[p["epoch"] - 1]),
         **q,
     }
+    if episodes:
+        result["episodes"] = {
+            k: history[-1][k]
+            for k in ("episodes_used", "episodes_fitted", "episode_fit_s", "prior", "val_loss")
+        }
+    else:
+        steps = time_train_steps(args.run, final, dataset)
+        print(f"train_step_ms {steps}")
+        failed = np.array([h["train_failed_fraction"] for h in history])
+        result.update(
+            {
+                "train_step_ms": {k: v["ms"] for k, v in steps.items()},
+                "train_step": steps,
+                "warm_start_iterations_saved": 1
+                - steps["warm"]["iterations_mean"] / steps["cold"]["iterations_mean"],
+                "epoch_iterations_mean": [h["train_iterations_mean"] for h in history],
+                "epoch_s": [h["epoch_s"] for h in history],
+                "failed_solve_fraction": float(np.mean(failed)),
+                "failed_solve_fraction_at_plateau": float(failed[p["epoch"] - 1]),
+            }
+        )
     RESULTS.mkdir(exist_ok=True)
     with atomic_path(RESULTS / "vae.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2))
@@ -362,7 +380,8 @@ def figures(run, final, dataset, chosen, ref) -> None:
     IMG.mkdir(parents=True, exist_ok=True)
     scenario = run.scenario
     mixture = scenario.hidden_prior
-    plot_learning_curve(final.history, IMG / "vae_learning_curve.png")
+    if final.history[-1].get("method") != "episodes":  # one pass: no learning curve
+        plot_learning_curve(final.history, IMG / "vae_learning_curve.png")
     true = jax.vmap(lambda k: mixture.sample(key=k))(jax.random.split(jax.random.PRNGKey(3), 4000))
     learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(4))
     plot_learned_prior(scenario, learned, true, IMG / "vae_prior.png")

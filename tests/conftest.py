@@ -23,7 +23,13 @@ from inverse_games.inference import TrainConfig, VAEConfig, train  # noqa: E402
 NOISE = 0.05
 SMALL = VAEConfig(latent_dim=2, encoder_widths=(32,), decoder_widths=(32,), likelihood_noise=NOISE)
 FAST = TrainConfig(
-    epochs=6, batch_size=16, learning_rate=1e-2, val_windows=0, seed=3, keep_models=True
+    method="elbo",
+    epochs=6,
+    batch_size=16,
+    learning_rate=1e-2,
+    val_windows=0,
+    seed=3,
+    keep_models=True,
 )
 
 

@@ -254,7 +254,9 @@ def _training_part(out: Path, epochs: int) -> None:
     from ..viz import plot_learning_curve
 
     data = load_dataset(out / "dataset")
-    config = TrainConfig(epochs=epochs, val_windows=0)
+    # The paper's ELBO training: one epoch shows it in seconds ([train] method = "episodes",
+    # the default, replays every episode and takes minutes).
+    config = TrainConfig(method="elbo", epochs=epochs, val_windows=0)
     n_train = len(load_windows(data, "train"))
     if n_train < config.batch_size:
         print(f"  (training skipped: {n_train} training windows, fewer than a batch)")

@@ -74,6 +74,14 @@ def run(args: argparse.Namespace) -> int:
     run = load_run(out)
     plot_prior(run, out / "prior.png")
     last = info["history"][-1]
+    if last.get("method") == "episodes":
+        print(
+            f"{out}: prior from {last['episodes_used']} of {last['episodes_fitted']} training "
+            f"episodes (closed-loop replays), encoder fitted on {last['simulated_windows']} "
+            f"simulated windows (held-out -log q {last['val_loss']:.3f}), "
+            f"{info['wall_s'] / 60:.1f} min of training; prior.png"
+        )
+        return 0
     print(
         f"{out}: {last['epoch']} epochs, validation -ELBO {last['val_loss']:.3f} (best at "
         f"epoch {run.best_epoch}), failed solves {100 * last['train_failed_fraction']:.2f}% "

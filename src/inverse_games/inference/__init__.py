@@ -7,14 +7,21 @@ fits it through the differentiable solver (optionally with a local sleep phase,
 `sleep_loss`); `refit` then refits the prior and the encoder by amortised EM with
 simulated windows (no gradient through the solver); `load_run` opens a trained run whose
 `model.sample_posterior(y, n, key=...)` samples the posterior with no game solve.
-`reference_posteriors` computes exact grid posteriors (true prior x game likelihood) to
-measure learned ones against (`energy_distance`, `mode_mass`, `prior_report`).
+The default training (`[train] method = "episodes"`) fits each training episode's hidden
+parameters by its closed-loop replay (`fit_episodes`), deconvolves the prior from them
+(`deconvolve`, `with_box_prior`) and fits the encoder to episodes simulated from it
+(`simulate_episode_pairs`, `fit_encoder`). `reference_posteriors` computes exact grid
+posteriors (true prior x game likelihood) to measure learned ones against
+(`energy_distance`, `mode_mass`, `prior_report`).
 """
 
 from ._checkpoint import RunError
 from ._config import ConfigError, TrainConfig, VAEConfig, config_from_dict, load_config
 from ._data import Windows, check_dataset, load_windows
+from ._deconvolve import deconvolve
 from ._elbo import Batch, GameObservationModel, LossTerms, Prediction, gaussian_nll, negative_elbo
+from ._empirical import is_box_map, with_box_prior
+from ._episodes import EpisodeEstimates, EpisodeTiles, episode_tiles, fit_episodes
 from ._metrics import (
     MixtureModes,
     PriorReport,
@@ -37,10 +44,19 @@ from ._reference_cache import ReferencePosteriors, reference_posteriors
 from ._refit import SimulatedPairs, em_prior, fit_encoder, refit, simulate_pairs
 from ._refit_run import refit_run
 from ._run import TrainedRun, load_run, pretrained
+from ._simulated import simulate_episode_pairs
 from ._sleep import sleep_loss
 from ._train import train
 
 __all__ = [
+    "is_box_map",
+    "simulate_episode_pairs",
+    "with_box_prior",
+    "EpisodeEstimates",
+    "EpisodeTiles",
+    "deconvolve",
+    "episode_tiles",
+    "fit_episodes",
     "GridPosterior",
     "MixtureModes",
     "ReferenceCacheError",

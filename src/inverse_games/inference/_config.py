@@ -31,7 +31,11 @@ class VAEConfig(eqx.Module):
     ../shared/reference/experiment_settings.md).
 
     Attributes:
-        latent_dim: dimension of the latent `z` (16).
+        latent_dim: dimension of the latent `z`; `None` (default, absent from a file)
+            is the hidden parameters' dimension `d`, with which a linear decoder starts
+            as the box map (`z` in `-1 .. 1` per axis spans the box), so that the latent
+            prior is the prior over `theta` up to that map (the `"episodes"` training
+            method needs it). The authors used 16.
         components: `K`, components of the latent prior (`StructuredVAE`): a discrete
             `c` with learned weights and a Gaussian `z` per component, so that the
             learned prior can have `K` separate modes. `2` (the intersection's left
@@ -48,8 +52,8 @@ class VAEConfig(eqx.Module):
         encoder_widths: hidden widths of the encoder MLP (ReLU), `(128, 128)`; its output
             layer gives the mean and the standard deviation (softplus + `min_scale`) of
             `q(z | y)`.
-        decoder_widths: hidden widths of the decoder MLP (ReLU), `(80, 80)`; its output is
-            tanh-squashed into the scenario's `hidden_box`.
+        decoder_widths: hidden widths of the decoder MLP (ReLU); `()` (default) is a
+            linear decoder; the authors' `(80, 80)`.
         min_scale: floor added to the encoder's standard deviation.
         likelihood: the Gaussian likelihood's observation noise.
             `"noise"` (default): standard deviation `likelihood_noise` in the
@@ -78,12 +82,12 @@ class VAEConfig(eqx.Module):
     authors' likelihood and one open-loop solve per window.
     """
 
-    latent_dim: int = 16
+    latent_dim: int | None = None
     components: int = 2
     learned_prior: bool = True
-    decoder_output: str = "tanh"
+    decoder_output: str = "clip"
     encoder_widths: tuple[int, ...] = (128, 128)
-    decoder_widths: tuple[int, ...] = (80, 80)
+    decoder_widths: tuple[int, ...] = ()
     min_scale: float = 1e-6
     likelihood: str = "noise"
     likelihood_variance: float = 0.5
@@ -99,6 +103,9 @@ class VAEConfig(eqx.Module):
         presets = {
             "default": {},
             "authors": {
+                "latent_dim": 16,
+                "decoder_output": "tanh",
+                "decoder_widths": (80, 80),
                 "likelihood": "authors",
                 "prediction_segment": None,
                 "components": 1,
@@ -110,7 +117,8 @@ class VAEConfig(eqx.Module):
         return cls(**{**presets[name], **changes})
 
     def __check_init__(self):
-        _positive_int("model", "latent_dim", self.latent_dim)
+        if self.latent_dim is not None:
+            _positive_int("model", "latent_dim", self.latent_dim)
         _positive_int("model", "components", self.components)
         for name in ("encoder_widths", "decoder_widths"):
             widths = getattr(self, name)
@@ -145,6 +153,21 @@ class TrainConfig(eqx.Module):
     """How a structured VAE is trained (`train`).
 
     Attributes:
+        method: `"episodes"` (default): empirical Bayes over whole episodes, then neural
+            posterior estimation (`train_by_episodes`): each training episode's hidden
+            parameters by maximum likelihood under its closed-loop replay (the game
+            solved at every step, as the data were made), the prior deconvolved from
+            those estimates, and the encoder fitted to windows of episodes simulated
+            from that prior. Needs the latent to be the box map of the hidden
+            parameters (the `[model]` defaults) and noisy data (or
+            `[model] likelihood_noise`). `"elbo"`: the paper's training by the negative
+            ELBO through the solver (`epochs`, `batch_size` and what follows).
+        episode_grid, episode_iterations: starts per hidden dimension and
+            Levenberg-Marquardt iterations of the episode fit (`fit_episodes`).
+        simulated_episodes: episodes simulated from the fitted prior to train the
+            encoder on (`simulate_episode_pairs`); a tenth of them validate.
+        encoder_steps, encoder_batch, encoder_learning_rate: Adam steps, batch size and
+            learning rate of the encoder fit (`fit_encoder`).
         epochs: passes over the training windows (24: on the 700-episode intersection
             dataset the validation loss reaches its plateau at epoch 18 with the default
             schedule, about 50 minutes on 2 cores; bench/vae.py).
@@ -194,6 +217,13 @@ class TrainConfig(eqx.Module):
             validation loss reached its plateau.
     """
 
+    method: str = "episodes"
+    episode_grid: int = 3
+    episode_iterations: int = 4
+    simulated_episodes: int = 1000
+    encoder_steps: int = 6000
+    encoder_batch: int = 256
+    encoder_learning_rate: float = 1e-3
     epochs: int = 24
     batch_size: int = 128
     learning_rate: float = 1e-3
@@ -216,8 +246,20 @@ class TrainConfig(eqx.Module):
     keep_models: bool = False
 
     def __check_init__(self):
-        for name in ("epochs", "batch_size", "solver_max_iterations"):
+        if self.method not in ("episodes", "elbo"):
+            raise ConfigError(f"[train] method: 'episodes' or 'elbo', got {self.method!r}")
+        for name in (
+            "epochs",
+            "batch_size",
+            "solver_max_iterations",
+            "episode_grid",
+            "episode_iterations",
+            "simulated_episodes",
+            "encoder_steps",
+            "encoder_batch",
+        ):
             _positive_int("train", name, getattr(self, name))
+        _positive("train", "encoder_learning_rate", self.encoder_learning_rate)
         _positive("train", "learning_rate", self.learning_rate)
         _positive("train", "clip_value", self.clip_value)
         _positive("train", "solver_atol", self.solver_atol)
@@ -308,9 +350,9 @@ def coerce_value(
 
 
 def _coerce(table: str, field: dataclasses.Field, value: Any) -> Any:
-    nullable = field.name in ("likelihood_noise", "prediction_segment")
+    nullable = field.name in ("likelihood_noise", "prediction_segment", "latent_dim")
     where = f"[{table}] {field.name}"
-    if field.name == "prediction_segment":
+    if field.name in ("prediction_segment", "latent_dim"):
         if value is not None and (not isinstance(value, int) or isinstance(value, bool)):
             raise ConfigError(f"{where}: must be an integer or absent, got {value!r}")
         return value

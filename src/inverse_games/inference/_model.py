@@ -126,11 +126,21 @@ class StructuredVAE(eqx.Module):
         if lower.ndim != 1 or lower.shape != upper.shape or not bool(jnp.all(lower < upper)):
             raise ValueError(f"StructuredVAE: hidden box must have lower < upper, got {box}")
         k_enc, k_dec = jax.random.split(key)
-        n_c, n_l = config.components, config.latent_dim
+        n_c, n_d = config.components, lower.shape[0]
+        n_l = n_d if config.latent_dim is None else config.latent_dim
         width = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
         self.encoder = MLP(obs_mean.shape[0], width, config.encoder_widths, key=k_enc)
         inputs = n_l + (n_c if n_c > 1 else 0)
-        self.decoder = MLP(inputs, lower.shape[0], config.decoder_widths, key=k_dec)
+        self.decoder = MLP(inputs, n_d, config.decoder_widths, key=k_dec)
+        if not config.decoder_widths and n_l == n_d and config.decoder_output != "tanh":
+            # A linear decoder starts as the box map: z = -1 .. 1 per axis spans the box,
+            # so a Gaussian prior in z is the same Gaussian (rescaled) over theta.
+            eye = jnp.zeros((n_d, inputs), obs_mean.dtype).at[:, :n_l].set(jnp.eye(n_d))
+            self.decoder = eqx.tree_at(
+                lambda d: (d.layers[0].weight, d.layers[0].bias),
+                self.decoder,
+                (eye, jnp.zeros((n_d,), obs_mean.dtype)),
+            )
         self.prior_logits = jnp.zeros((n_c,), obs_mean.dtype)
         self.prior_means = jnp.zeros((n_c, n_l), obs_mean.dtype)
         self.prior_log_stds = jnp.zeros((n_c, n_l), obs_mean.dtype)

@@ -95,8 +95,16 @@ def upgraded_config(info: dict) -> dict:
     """The configuration of a run as this version reads it: a version-1 run (before
     latent mixtures, segmented predictions and the likelihood setting) had one Gaussian
     latent, one open-loop solve per window, and the authors' likelihood unless it set
-    `likelihood_noise`."""
+    `likelihood_noise`; a run without `[train] method` was trained by the ELBO, and one
+    without the decoder's keys had the authors' 16-D latent and tanh decoder."""
     config = json.loads(json.dumps(info["config"]))
+    # Runs written before the episodes method and the box-map defaults were trained by
+    # the ELBO with the authors' sizes and a tanh decoder: keys they lack mean those.
+    config.setdefault("train", {}).setdefault("method", "elbo")
+    model = config.setdefault("model", {})
+    model.setdefault("latent_dim", 16)
+    model.setdefault("decoder_widths", [80, 80])
+    model.setdefault("decoder_output", "tanh")
     if info.get("version") == 1:
         model = config.setdefault("model", {})
         model.setdefault("components", 1)
@@ -127,7 +135,7 @@ def _read_model(
     return eqx.tree_at(lambda m: m.log_noise, model, jnp.log(noise))
 
 
-PRETRAINED = ("intersection",)
+PRETRAINED = ("intersection", "intersection-episodes")
 
 
 def pretrained(name: str = "intersection") -> TrainedRun:
@@ -139,6 +147,13 @@ def pretrained(name: str = "intersection") -> TrainedRun:
     bench/configs/vae_intersection.toml (24 epochs); the model of epoch 18, where the
     validation loss reached its plateau (bench/vae.py's rule; 50 minutes on 2 cores).
     Its `run.json` (in the package) holds the run's history.
+
+    `"intersection-episodes"`: the default training (`[train] method = "episodes"`,
+    `VAEConfig()` and `TrainConfig()`) on the same dataset (with its default sensor
+    noise, 0.01): prior deconvolved from the 527 of 540 training episodes whose
+    closed-loop replays fitted, encoder fitted on windows of 1000 episodes simulated
+    from it; 56 minutes on 2 cores (shared with other jobs). Its figures are in
+    bench/results/vae_episodes.json and docs/belief.md.
     """
     if name not in PRETRAINED:
         raise ValueError(f"no pretrained run {name!r} (available: {list(PRETRAINED)})")

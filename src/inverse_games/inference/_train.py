@@ -43,6 +43,7 @@ from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
 from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
 from ._elbo import Batch, GameObservationModel, negative_elbo
 from ._model import StructuredVAE, initial_noise, moment_matched_prior
+from ._run import upgraded_config
 from ._sleep import sleep_loss
 
 _SUMS = ("loss", "reconstruction", "kl", "used", "failed", "valid", "iterations")
@@ -319,7 +320,7 @@ def _check_resume(run: dict, dataset: Dataset, model_config: VAEConfig, train_co
             f"{run['dataset']['episodes']} episodes, seed {run['dataset']['seed']}) than "
             f"{dataset.folder}; use a new --out folder"
         )
-    saved = run["config"]
+    saved = upgraded_config(run)
     new = config_to_dict(model_config, train_config)
     diff = [
         f"[{t}] {k}: {saved[t].get(k)!r} in the run, {v!r} now"
@@ -377,7 +378,9 @@ def train(
                 f"{out}: a run of format version {run['version']} (an earlier release) can "
                 "be loaded for inference but not resumed; train into a new --out folder"
             )
-        saved_model, saved_train = config_from_dict(run["config"], source=str(out / "run.json"))
+        saved_model, saved_train = config_from_dict(
+            upgraded_config(run), source=str(out / "run.json")
+        )
         model_config = saved_model if model_config is None else model_config
         train_config = saved_train if train_config is None else train_config
     model_config = VAEConfig() if model_config is None else model_config
@@ -388,6 +391,22 @@ def train(
     if resuming:
         _check_resume(run, dataset, model_config, train_config)
     setup = _setup(dataset, model_config, train_config)
+    if train_config.method == "episodes":
+        if resuming and "model" in run:
+            return run
+        from ._train_episodes import train_by_episodes
+
+        out.mkdir(parents=True, exist_ok=True)
+        return train_by_episodes(
+            dataset,
+            out,
+            setup,
+            _initial_model(setup),
+            _fresh_run(dataset, setup),
+            model_config=model_config,
+            train_config=train_config,
+            progress=progress,
+        )
     steps_per_epoch = len(setup.train_windows) // train_config.batch_size
     optimizer = build_optimizer(train_config.clip_value)
     dtype = jnp.result_type(float)

@@ -1,0 +1,74 @@
+"""The default training (`[train] method = "episodes"`) on the toy line: the learned
+prior must sit where the data's goals are (location and spread, not only mode mass),
+and the encoder's posterior means must be as close to the true goals as the exact
+posterior's under that prior (the toy's observation is affine in the goal)."""
+
+import jax
+import numpy as np
+import pytest
+from _toy import ToyLine
+
+from inverse_games.data import load_dataset
+from inverse_games.inference import (
+    ConfigError,
+    TrainConfig,
+    VAEConfig,
+    load_run,
+    load_windows,
+    mixture_modes,
+    train,
+)
+
+CONFIG = VAEConfig(encoder_widths=(32,), likelihood_noise=0.05)
+SETTINGS = TrainConfig(simulated_episodes=200, encoder_steps=800, seed=2)
+
+
+@pytest.fixture(scope="module")
+def episodes_run(toy_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("episodes") / "run"
+    train(toy_dataset, out, model_config=CONFIG, train_config=SETTINGS, progress=False)
+    return out
+
+
+def test_the_prior_sits_on_the_data_goals(episodes_run, toy_dataset):
+    run = load_run(episodes_run)
+    truth = load_dataset(toy_dataset).episodes("train")["truth"]  # (E, 1) the data's goals
+    mixture = ToyLine().hidden_prior
+    learned = np.asarray(run.model.sample_prior(8000, key=jax.random.PRNGKey(0)))
+    got, data = mixture_modes(learned, mixture), mixture_modes(truth, mixture)
+    n = np.bincount((truth[:, 0] > 0).astype(int), minlength=2)
+    # The prior is fitted to the estimates of these goals: its modes must agree with
+    # the goals' own moments to within their sampling error (and the estimates' noise).
+    se = data.stds[:, 0] / np.sqrt(n)
+    np.testing.assert_array_less(np.abs(got.means[:, 0] - data.means[:, 0]), 3 * se + 0.01)
+    np.testing.assert_allclose(got.stds[:, 0], data.stds[:, 0], rtol=0.3)
+    np.testing.assert_allclose(got.weights, data.weights, atol=0.05)
+
+
+def test_the_posterior_is_as_close_to_the_truth_as_the_data_allow(episodes_run, toy_dataset):
+    run = load_run(episodes_run)
+    val = load_windows(load_dataset(toy_dataset), "val")
+    keys = jax.random.split(jax.random.PRNGKey(1), len(val))
+    means = np.stack(
+        [
+            np.asarray(run.model.sample_posterior(y, 400, key=k)).mean(0)
+            for y, k in zip(val.observations, keys, strict=True)
+        ]
+    )
+    rmse = float(np.sqrt(np.mean((means - val.truth) ** 2)))
+    # Every toy window pins its goal (noise 0.05 on 8 numbers): the posterior mean must
+    # be far closer to the truth than the prior's spread (0.5 between modes, 0.15 within).
+    assert rmse < 0.06
+    history = run.history[0]
+    assert history["method"] == "episodes" and history["episodes_used"] >= 55
+
+
+def test_a_model_that_is_not_the_box_map_is_refused(toy_dataset, tmp_path):
+    with pytest.raises(ConfigError, match="box map"):
+        train(
+            toy_dataset,
+            tmp_path / "run",
+            model_config=VAEConfig(latent_dim=3, encoder_widths=(8,)),
+            train_config=SETTINGS,
+            progress=False,
+        )
