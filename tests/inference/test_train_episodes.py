@@ -72,3 +72,10 @@ def test_a_model_that_is_not_the_box_map_is_refused(toy_dataset, tmp_path):
             train_config=SETTINGS,
             progress=False,
         )
+
+
+def test_refit_refuses_an_episodes_run(episodes_run, toy_dataset):
+    from inverse_games.inference import RunError, refit_run
+
+    with pytest.raises(RunError, match="whole episodes"):
+        refit_run(episodes_run, toy_dataset, rounds=1, steps=1, progress=False)

@@ -44,6 +44,12 @@ def refit_run(
     folder = Path(folder)
     run = load_run(folder)
     info = run.info  # run.json as load_run read it
+    if run.train_config.method == "episodes":
+        raise RunError(
+            f"{folder}: its prior was deconvolved from whole episodes ([train] method = "
+            "'episodes'); refit (EM over single windows) would replace it with one the "
+            "windows pin less well"
+        )
     dataset = load_dataset(data)
     check_dataset(dataset, run.scenario)
     settings = {
