@@ -150,7 +150,7 @@ def pretrained(name: str = "intersection") -> TrainedRun:
 
     `"intersection-episodes"`: the default training (`[train] method = "episodes"`,
     `VAEConfig()` and `TrainConfig()`) on the same dataset (with its default sensor
-    noise, 0.01): prior deconvolved from the 527 of 540 training episodes whose
+    noise, 0.01): prior deconvolved from the 517 of 540 training episodes whose
     closed-loop replays fitted, encoder fitted on windows of 1000 episodes simulated
     from it; 56 minutes on 2 cores (shared with other jobs). Its figures are in
     bench/results/vae_episodes.json and docs/belief.md.
