@@ -32,7 +32,7 @@ def test_tiles_cover_each_step_once(tiles_by_noise):
 def test_noise_free_episodes_give_their_goals_back(tiles_by_noise):
     tiles = tiles_by_noise[0.0]
     est = fit_episodes(ToyLine(), tiles, 0.05, iterations=3)
-    assert est.used.all()
+    assert est.used.all() and est.fitted.all()
     np.testing.assert_allclose(est.estimates, tiles.truth, atol=1e-5)
     assert est.history[-1] < 1e-6  # the replay fits the data exactly
 
@@ -50,3 +50,14 @@ def test_bad_settings_are_named(tiles_by_noise):
         fit_episodes(ToyLine(), tiles_by_noise[0.0], 0.05, grid=0)
     with pytest.raises(ValueError, match="noise"):
         fit_episodes(ToyLine(), tiles_by_noise[0.0], -1.0)
+    tiles = tiles_by_noise[0.0]
+    cut = type(tiles)(
+        tiles.episodes,
+        tiles.initial_states,
+        tiles.known,
+        tiles.observations[:, :, :-1],  # a window one number short
+        tiles.starts,
+        tiles.truth,
+    )
+    with pytest.raises(ValueError, match="do not split"):
+        fit_episodes(ToyLine(), cut, 0.05)

@@ -1,19 +1,14 @@
-"""Empirical Bayes over episodes, then neural posterior estimation: the default training.
+"""The latent as the box map of the hidden parameters, and a prior over `theta` set into it.
 
-1. `fit_episodes`: each training episode's hidden parameters by maximum likelihood under
-   the one-step-ahead game prediction (Gauss-Newton through the solver), with the
-   Laplace covariance of each estimate.
-2. `deconvolve`: a `K`-component Gaussian mixture fitted to the estimates, their errors
-   deconvolved: the learned prior (`with_box_prior` puts it into the latent).
-3. `simulate_episode_pairs` + `fit_encoder`: the encoder fitted to windows of episodes
-   simulated from that prior (the scenario's own closed loop and sensor noise), so that
-   `q(c, z | y)` approximates the posterior of the learned prior and the true dynamics.
+The default training (`_train_episodes.py`) learns the prior over `theta` directly (a
+mixture deconvolved from episode estimates) and puts it into the model's latent: with a
+linear decoder that is the box map, a Gaussian in `z` is a Gaussian in `theta`.
 
 Why not the ELBO (measured in docs/belief.md): windows scored one at a time barely pin
 the along-track goal, so the ELBO's learned prior stalled 6 to 7 prior standard
 deviations from the data's goals whatever the likelihood, decoder or schedule, and EM
 over windows (`refit`) did not move it either. An episode pins its goal (the car brakes
-for it), and the prior of step 2 is then the data's.
+for it), and a prior fitted to episode estimates is the data's.
 """
 
 from __future__ import annotations

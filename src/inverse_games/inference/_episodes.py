@@ -95,7 +95,8 @@ class EpisodeEstimates(eqx.Module):
         nll: `(E,)` negative log-likelihood at the estimate (without the constant).
         used: `(E,)` the replay at the estimate had no failed step (an episode whose
             replays all failed keeps an infinite `nll`: leave it out).
-        tiles: `(E,)` windows scored per episode.
+        fitted: `(E,)` used, and its misfit within `misfit` standard deviations of the
+            noise's chi-square (`fit_episodes`): the estimates to trust.
         history: mean negative log-likelihood per episode after the starts and after
             each iteration.
     """
@@ -105,7 +106,7 @@ class EpisodeEstimates(eqx.Module):
     covariances: np.ndarray
     nll: np.ndarray
     used: np.ndarray
-    tiles: np.ndarray
+    fitted: np.ndarray
     history: list
 
 
@@ -113,7 +114,7 @@ def _replay_nll(scenario, tiles, theta, noise, chunk):
     """`(E, R)` residuals `(y - y_hat) / sigma` of each episode replayed with `theta`
     `(E, d)`, and `(E,)` whether the replay had no failed step."""
     e, n, k = tiles.observations.shape
-    window = k // scenario.observe(jnp.zeros((1, tiles.initial_states.shape[1]))).shape[1]
+    window = scenario.horizon
     steps = int(tiles.starts[-1]) + window
     idx = tiles.starts[:, None] + 1 + np.arange(window)[None]  # (n, W) observed states
     out_r, out_ok = [], []
@@ -132,6 +133,18 @@ def _replay_nll(scenario, tiles, theta, noise, chunk):
         out_r.append(r.reshape(len(sel), -1)[:m])
         out_ok.append(ok[:m])
     return np.concatenate(out_r), np.concatenate(out_ok)
+
+
+def _take(tiles: EpisodeTiles, idx: np.ndarray) -> EpisodeTiles:
+    """The episodes `idx` (repeats allowed) of `tiles`."""
+    return EpisodeTiles(
+        tiles.episodes[idx],
+        tiles.initial_states[idx],
+        tiles.known[idx],
+        tiles.observations[idx],
+        tiles.starts,
+        tiles.truth[idx],
+    )
 
 
 def _mean_finite(x: np.ndarray) -> float:
@@ -181,11 +194,29 @@ def fit_episodes(
         raise ValueError(f"fit_episodes: restarts must be an integer >= 0, got {restarts!r}")
     if not 0 < step < 0.5:
         raise ValueError(f"fit_episodes: step must be in (0, 0.5), got {step}")
+    n_ep = len(tiles.episodes)
+    nx = scenario.game().state_dim
+    window = scenario.horizon
+    if (
+        tiles.initial_states.shape != (n_ep, nx)
+        or tiles.observations.ndim != 3
+        or tiles.observations.shape[:2] != (n_ep, len(tiles.starts))
+        or len(tiles.known) != n_ep
+    ):
+        raise ValueError(
+            f"fit_episodes: tiles of {n_ep} episodes need initial states ({n_ep}, {nx}) and "
+            f"observations ({n_ep}, {len(tiles.starts)}, k), got "
+            f"{tiles.initial_states.shape} and {tiles.observations.shape}"
+        )
+    if tiles.observations.shape[2] % window:
+        raise ValueError(
+            f"fit_episodes: windows of {tiles.observations.shape[2]} numbers do not split "
+            f"into the scenario's {window} steps"
+        )
     k = tiles.observations.shape[2]
     noise = np.broadcast_to(np.asarray(noise, np.float64), (k,))
     if not np.all(noise > 0):
         raise ValueError("fit_episodes: the noise must be positive")
-    n_ep = len(tiles.episodes)
     h = step * (upper - lower)
 
     def evaluate(idx, theta):
@@ -194,14 +225,7 @@ def fit_episodes(
         m = len(idx)
         sign = np.where(theta + h > upper, -1.0, 1.0)
         points = [theta] + [theta + np.eye(d)[j] * (sign * h) for j in range(d)]
-        tiled = EpisodeTiles(
-            np.tile(tiles.episodes[idx], d + 1),
-            np.tile(tiles.initial_states[idx], (d + 1, 1)),
-            np.tile(tiles.known[idx], (d + 1, 1)),
-            np.tile(tiles.observations[idx], (d + 1, 1, 1)),
-            tiles.starts,
-            tiles.truth,
-        )
+        tiled = _take(tiles, np.tile(idx, d + 1))
         r, ok = _replay_nll(scenario, tiled, np.concatenate(points), noise, chunk)
         r, ok = r.reshape(d + 1, m, -1), ok.reshape(d + 1, m)
         # y_hat(theta + h) - y_hat(theta) = -(r_j - r_0) sigma: J / sigma per column.
@@ -212,14 +236,7 @@ def fit_episodes(
     def score(idx, points):
         # (len(points), len(idx)) -log-likelihood of every start for every episode.
         out = np.empty((len(points), len(idx)))
-        sub = EpisodeTiles(
-            *(
-                a[idx]
-                for a in (tiles.episodes, tiles.initial_states, tiles.known, tiles.observations)
-            ),
-            tiles.starts,
-            tiles.truth,
-        )
+        sub = _take(tiles, idx)
         for i, p0 in enumerate(points):
             r, ok = _replay_nll(scenario, sub, np.broadcast_to(p0, (len(idx), d)), noise, chunk)
             out[i] = np.where(ok, 0.5 * np.sum(r**2, axis=1), np.inf)
@@ -267,7 +284,8 @@ def fit_episodes(
     # from the centres of the well-fitted estimates (k-means): where the others' goals
     # are is a far better start than a grid cell.
     n_res = tiles.observations.shape[1] * k
-    bad = ~ok | (nll > 0.5 * n_res + misfit * np.sqrt(0.5 * n_res))
+    cut = 0.5 * n_res + misfit * np.sqrt(0.5 * n_res)
+    bad = ~ok | (nll > cut)
     good = ~bad
     if restarts > 0 and bad.any() and good.any():
         centres = kmeans(theta[good], min(restarts, int(good.sum())), np.random.default_rng(0))
@@ -289,6 +307,6 @@ def fit_episodes(
         covariances=cov,
         nll=nll,
         used=ok,
-        tiles=np.full(n_ep, len(tiles.starts)),
+        fitted=ok & (nll <= cut),
         history=history,
     )

@@ -29,6 +29,7 @@ from ._data import dataset_fingerprint
 from ._deconvolve import deconvolve
 from ._empirical import is_box_map, with_box_prior
 from ._episodes import episode_tiles, fit_episodes
+from ._model import posterior_log_density
 from ._refit import SimulatedPairs, fit_encoder
 from ._simulated import simulate_episode_pairs
 
@@ -63,7 +64,7 @@ def _estimates(
                 saved = {k: f[k] for k in f.files}
         except (OSError, ValueError):
             saved = {}
-        if "meta" in saved and str(saved["meta"]) == meta:
+        if "fitted" in saved and "meta" in saved and str(saved["meta"]) == meta:
             return saved
     tiles = episode_tiles(setup.train_windows, setup.scenario.horizon)
     _say(progress, f"episode fit: {len(tiles.episodes)} training episodes, closed-loop replays")
@@ -85,6 +86,7 @@ def _estimates(
         "covariances": est.covariances,
         "nll": est.nll,
         "used": est.used,
+        "fitted": est.fitted,
         "history": np.asarray(est.history),
         "seconds": np.asarray(time.perf_counter() - t0),
         "meta": np.asarray(meta),
@@ -103,8 +105,6 @@ def _split(pairs: SimulatedPairs, n_val: int) -> tuple[SimulatedPairs, Simulated
 
 
 def _val_loss(model, pairs: SimulatedPairs) -> float:
-    from ._model import posterior_log_density
-
     ok = np.asarray(pairs.converged)
     log_q = jax.jit(jax.vmap(posterior_log_density, in_axes=(None, 0, 0, 0)))(
         model, pairs.observations[ok], pairs.components[ok], pairs.latents[ok]
@@ -139,14 +139,10 @@ def train_by_episodes(
     sensor = float(dataset.manifest.get("observation_noise", 0.0))
     t0 = time.perf_counter()
     est = _estimates(out, dataset, setup, train_config, noise, progress)
-    # An episode whose replay still misfits its data far beyond the noise (the restarts
-    # of `fit_episodes` did not find its basin) has no trustworthy estimate: it is left
-    # out of the prior, like one whose replay failed, and counted.
-    window = setup.scenario.horizon
-    n_res = len(np.unique(setup.train_windows.start[setup.train_windows.start % window == 0]))
-    n_res *= setup.train_windows.observations.shape[1]
-    fitted = est["nll"] <= 0.5 * n_res + MISFIT * np.sqrt(0.5 * n_res)
-    ok = est["used"] & np.isfinite(est["nll"]) & fitted
+    # Episodes whose replay failed or still misfits far beyond the noise (the restarts
+    # of `fit_episodes` did not find their basin) have no trustworthy estimate: they
+    # are left out of the prior, and counted.
+    ok = est["fitted"]
     if ok.sum() < model.components:
         raise RunError(
             f"{out}: {int(ok.sum())} episode(s) replayed without a failed step, fewer than "
@@ -209,7 +205,7 @@ def train_by_episodes(
         "episodes_used": int(ok.sum()),
         "episodes_fitted": int(len(ok)),
         "episodes_failed_replay": int(np.sum(~est["used"])),
-        "episodes_misfit": int(np.sum(est["used"] & ~fitted)),
+        "episodes_misfit": int(np.sum(est["used"] & ~est["fitted"])),
         "episode_fit_s": float(est["seconds"]),
         "episode_nll_history": [float(h) for h in est["history"]],
         "prior": {
