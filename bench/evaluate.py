@@ -22,6 +22,9 @@ Writes bench/results/evaluate.json with
   `s1_exact`, the same for the exact-belief planner on the first `--exact-trials` S1
   trials of the same screening (bench/configs/s1_exact.toml).
 
+`--run` (a run folder or `pretrained:<name>`, default `pretrained:intersection`) is the
+belief of the step timings and of every study; it is recorded as `run`.
+
 Usage: python bench/evaluate.py [--study DIR] [--workers 2] [--skip-study]
        [--s1 DIR] [--exact-trials 120] [--run RUN]
 """
@@ -68,8 +71,7 @@ def replay_step_ms(scenario, planner, states, params, *, first=16):
     return float(np.median(times)), float(np.percentile(times, 90)), float(np.mean(iters))
 
 
-def step_timings() -> dict:
-    run = pretrained()
+def step_timings(run) -> dict:
     scenario = run.scenario
     planners = make_planners(scenario, run.model, StudyConfig())
     x0, params = trial_inputs(scenario, 0, 0, 64)
@@ -89,7 +91,7 @@ def step_timings() -> dict:
     return out
 
 
-def study(folder: Path, workers: int, skip: bool) -> dict:
+def study(folder: Path, run: str, workers: int, skip: bool) -> dict:
     info_path = folder / "study.json"
     if not (folder / "summary.json").is_file():
         if skip:
@@ -100,7 +102,7 @@ def study(folder: Path, workers: int, skip: bool) -> dict:
             "import sys; from inverse_games.cli import main; sys.exit(main())",
             "evaluate",
             "--run",
-            "pretrained:intersection",
+            run,
             "--trials",
             "1500",
             "--workers",
@@ -137,6 +139,15 @@ def study(folder: Path, workers: int, skip: bool) -> dict:
         "collision_rates": rates,
         "summary": summary,
     }
+
+
+def _load(spec: str):
+    """`pretrained:<name>` or a run folder, as `inverse-games evaluate --run` reads it."""
+    if spec.startswith("pretrained:"):
+        return pretrained(spec[len("pretrained:") :])
+    from inverse_games.inference import load_run
+
+    return load_run(Path(spec))
 
 
 def _evaluate(args: list[str]) -> None:
@@ -196,8 +207,9 @@ def main() -> None:
 
     results = {
         "machine": machine(),
-        **step_timings(),
-        **study(args.study, args.workers, args.skip_study),
+        "run": args.run,
+        **step_timings(_load(args.run)),
+        **study(args.study, args.run, args.workers, args.skip_study),
     }
     if args.s1 is not None:
         configs = HERE / "configs"

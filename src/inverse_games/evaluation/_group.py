@@ -36,6 +36,7 @@ from ._csv import read_trials_csv, write_trials_csv
 from ._study import StudyError, _from_dict, run_chunk, run_study
 
 SCREEN_FILE = "screen.json"
+ROUND = 8  # screening chunks per worker and round
 
 
 def _sha256(path: Path) -> str:
@@ -113,15 +114,18 @@ def screen_trials(
     bar.update(len(rows_of))
     try:
         while len(found()) < target:
-            # The next chunks in order, as many as run at once, but no more than the
-            # group's rate so far says are needed (at least one).
+            # The next chunks in order, as many as the group's rate so far says are
+            # needed (at least one), up to `ROUND` per worker: every round starts new
+            # worker processes, which compile again, so a round of only `workers`
+            # chunks would spend about half its time compiling.
             done = sorted(rows_of)
             n_found, n_done = len(found()), len(done) * chunk
             rate = max(n_found / n_done, 1e-3) if n_done else None
             need = workers if rate is None else math.ceil((target - n_found) / rate / chunk)
             first = next(i for i in range(len(done) + 1) if i not in rows_of)
-            todo = [i for i in range(first, first + max(1, min(workers, need)))]
-            if todo[-1] * chunk >= max_trials:
+            todo = [i for i in range(first, first + max(1, min(ROUND * workers, need)))]
+            todo = [i for i in todo if i not in rows_of and i * chunk < max_trials]
+            if not todo:
                 raise StudyError(
                     f"{max_trials} trials screened, {n_found} in {group} (wanted {target})"
                 )
