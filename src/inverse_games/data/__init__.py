@@ -2,6 +2,7 @@
 
 from ._dataset import Dataset, load_dataset
 from ._format import FORMAT, VERSION, DatasetError
+from ._frames import FrameConfig, add_frames, load_frames
 from ._generate import generate_dataset, scenario_config, scenario_from_config
 from ._shards import episode_keys
 from ._windows import extract_windows, window_starts
@@ -11,10 +12,13 @@ __all__ = [
     "VERSION",
     "Dataset",
     "DatasetError",
+    "FrameConfig",
+    "add_frames",
     "episode_keys",
     "extract_windows",
     "generate_dataset",
     "load_dataset",
+    "load_frames",
     "scenario_config",
     "scenario_from_config",
     "window_starts",

@@ -16,6 +16,7 @@ from ._format import (
     load_shard,
     read_manifest,
 )
+from ._frames import load_frames
 from ._generate import scenario_from_config
 
 SPLITS = ("train", "val", "all")
@@ -69,7 +70,7 @@ class Dataset:
 
     def summary(self) -> dict:
         m = self.manifest
-        return {
+        out = {
             "folder": str(self.folder),
             "scenario": m["scenario"]["name"],
             "episodes": self.n_episodes,
@@ -84,6 +85,9 @@ class Dataset:
             "solve_failures": int(sum(s.get("solve_failures", 0) for s in m["shards"])),
             "format_version": m["version"],
         }
+        if m.get("frames"):  # size x size pixels, the intent cue
+            out["frames"] = f"{m['frames']['size']}px, cue {m['frames']['cue']}"
+        return out
 
     # ---- data ------------------------------------------------------------------------------
     def shards(self) -> Iterator[dict[str, np.ndarray]]:
@@ -107,6 +111,32 @@ class Dataset:
             keep = self._mask(arrays["window_episode"], split)
             for name in WINDOW_ARRAYS + extra:
                 parts.setdefault(name, []).append(arrays[name][keep])
+        return {k: np.concatenate(v) for k, v in parts.items()}
+
+    def window_frames(self, split: str = "train") -> np.ndarray:
+        """The frame at the end of every window of a split, `(W, size, size, 3)` uint8,
+        in the order of `windows(split)`: window `k` (initial state `x_k`, observing
+        `x_{k+1} .. x_{k+window}`) pairs with the frame of `x_{k+window}`, its last
+        observed state. Needs frames (`generate --frames`)."""
+        window = int(self.manifest["window"])
+        parts = []
+        for entry in sorted(self.manifest["shards"], key=lambda s: s["episodes"][0]):
+            arrays = load_shard(self.folder, entry, verify=self.verify)
+            frames = load_frames(self.folder, entry, self.manifest)["frames"]
+            keep = self._mask(arrays["window_episode"], split)
+            row = arrays["window_episode"][keep] - entry["episodes"][0]
+            parts.append(frames[row, arrays["window_start"][keep] + window])
+        return np.concatenate(parts)
+
+    def episode_frames(self, split: str = "all") -> dict[str, np.ndarray]:
+        """Per-episode frames and looks of a split (`frames (n, S + 1, size, size, 3)`,
+        `look_class`, `opponent_kind`, colours; see `inverse_games.data._frames`)."""
+        parts: dict[str, list] = {}
+        for entry in sorted(self.manifest["shards"], key=lambda s: s["episodes"][0]):
+            arrays = load_frames(self.folder, entry, self.manifest)
+            keep = self._mask(arrays["episode"], split)
+            for name, value in arrays.items():
+                parts.setdefault(name, []).append(value[keep])
         return {k: np.concatenate(v) for k, v in parts.items()}
 
     def episodes(self, split: str = "all") -> dict[str, np.ndarray]:

@@ -21,6 +21,7 @@ from ._format import (
     shard_name,
     write_manifest,
 )
+from ._frames import FrameConfig, add_frames
 from ._shards import (
     _remove_stale_temporaries,
     _simulate_shard,
@@ -97,6 +98,7 @@ def generate_dataset(
     progress: bool = True,
     workers: int = 1,
     ray_address: str | None = None,
+    frames: FrameConfig | None = None,
 ) -> Path:
     """Simulate `episodes` ground-truth episodes and write a dataset folder.
 
@@ -146,6 +148,8 @@ def generate_dataset(
             see `out`; the files are the same bit for bit (on CPU workers, as Ray's are).
             On Ctrl-C the running tasks are cancelled and every shard already written
             stays recorded.
+        frames: also render a camera frame of every state (`add_frames`, with `workers`
+            processes; resumable and repaired the same way), for multi-modal models.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -210,6 +214,8 @@ def generate_dataset(
             for s in old["shards"]
             if (out / s["file"]).is_file() and sha256(out / s["file"]) == s["sha256"]
         ]
+        if old.get("frames"):  # frames depend on the states only: still valid
+            manifest["frames"] = old["frames"]
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -243,6 +249,8 @@ def generate_dataset(
     write_manifest(out, manifest)
     if progress and todo:
         print(f"{out}: {episodes} episodes in {time.perf_counter() - t0:.1f} s")
+    if frames is not None:
+        add_frames(out, frames, workers=workers, progress=progress)
     return out
 
 
