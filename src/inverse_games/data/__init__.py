@@ -1,6 +1,7 @@
 """Interaction datasets: sliding observation windows over simulated episodes."""
 
 from ._dataset import Dataset, load_dataset
+from ._features import add_features, compute_features, load_features
 from ._format import FORMAT, VERSION, DatasetError
 from ._frames import FrameConfig, add_frames, load_frames
 from ._generate import generate_dataset, scenario_config, scenario_from_config
@@ -13,11 +14,14 @@ __all__ = [
     "Dataset",
     "DatasetError",
     "FrameConfig",
+    "add_features",
     "add_frames",
+    "compute_features",
     "episode_keys",
     "extract_windows",
     "generate_dataset",
     "load_dataset",
+    "load_features",
     "load_frames",
     "scenario_config",
     "scenario_from_config",

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..scenarios import AbstractScenario
+from ._features import load_features
 from ._format import (
     EPISODE_ARRAYS,
     REPAIR,
@@ -138,6 +139,28 @@ class Dataset:
             for name, value in arrays.items():
                 parts.setdefault(name, []).append(value[keep])
         return {k: np.concatenate(v) for k, v in parts.items()}
+
+    def window_features(self, key: str, split: str = "train") -> np.ndarray:
+        """Cached features (`add_features`, under backbone name `key`) of the frame at the
+        end of every window of a split, `(W, dim)`, in the order of `windows(split)`."""
+        window = int(self.manifest["window"])
+        parts = []
+        for entry in sorted(self.manifest["shards"], key=lambda s: s["episodes"][0]):
+            arrays = load_shard(self.folder, entry, verify=self.verify)
+            feats = load_features(self.folder, key, entry, self.manifest)
+            keep = self._mask(arrays["window_episode"], split)
+            row = arrays["window_episode"][keep] - entry["episodes"][0]
+            parts.append(feats[row, arrays["window_start"][keep] + window])
+        return np.concatenate(parts)
+
+    def episode_features(self, key: str, split: str = "all") -> np.ndarray:
+        """Cached features of every frame of a split's episodes, `(n, S + 1, dim)`."""
+        parts = []
+        for entry in sorted(self.manifest["shards"], key=lambda s: s["episodes"][0]):
+            episodes = np.arange(*entry["episodes"])
+            keep = self._mask(episodes, split)
+            parts.append(load_features(self.folder, key, entry, self.manifest)[keep])
+        return np.concatenate(parts)
 
     def episodes(self, split: str = "all") -> dict[str, np.ndarray]:
         """Per-episode arrays of a split (states, controls, params, failures, truth)."""

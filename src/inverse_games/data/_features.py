@@ -1,0 +1,154 @@
+"""Visual features of a dataset's frames, cached beside them (`add_features`).
+
+A frozen backbone maps every frame to a feature vector once; training and evaluation
+then read `features-<key>-CCCCC.npz` files instead of running the network again:
+
+    features (n, S + 1, dim) float32   one per frame (state) of each episode
+    episode  (n,)
+
+The manifest's `"features"` entry holds, per backbone key (its `name`, for example
+`efficientnet-lite0`), the feature size, the frame settings the features were computed
+from, and each file's SHA-256. The arrays are written as computed and read back bit for
+bit; a missing or damaged file is computed again by the same call, and features of
+frames made with other settings are refused.
+
+A backbone is any object with `name` (str), `dim` (int) and `__call__(frame)` mapping
+one `(H, W, 3)` uint8 frame to `(dim,)` features under `jax.vmap`
+(`inverse_games.perception.AbstractBackbone`).
+"""
+
+from __future__ import annotations
+
+import re
+import zipfile
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._io import atomic_path
+from ._format import DatasetError, read_manifest, sha256, write_manifest
+from ._frames import load_frames
+
+REPAIR_FEATURES = "run the same add_features call (or `inverse-games features`) again to repair it"
+
+
+def _key(backbone) -> str:
+    name = getattr(backbone, "name", None)
+    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9@._-]+", name)):
+        raise ValueError(f"a backbone needs a `name` of letters, digits and @._-, got {name!r}")
+    dim = getattr(backbone, "dim", None)
+    if not (isinstance(dim, int) and dim >= 1):
+        raise ValueError(f"backbone {name!r}: `dim` must be a positive integer, got {dim!r}")
+    return name
+
+
+def features_name(key: str, shard_file: str) -> str:
+    return f"features-{key}-" + shard_file.removeprefix("shard-")
+
+
+def compute_features(backbone, frames: np.ndarray, *, batch: int = 64) -> np.ndarray:
+    """`(N, dim)` float32 features of frames `(N, H, W, 3)` uint8, `batch` at a time (the
+    last batch padded, so one compilation serves all)."""
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+        raise ValueError(
+            f"compute_features: frames must be (N, H, W, 3) uint8, got {frames.shape} "
+            f"{frames.dtype}"
+        )
+    out = np.empty((len(frames), backbone.dim), np.float32)
+    for a in range(0, len(frames), batch):
+        chunk = frames[a : a + batch]
+        padded = np.concatenate([chunk, np.repeat(chunk[-1:], batch - len(chunk), 0)])
+        out[a : a + len(chunk)] = np.asarray(_batched(backbone, jnp.asarray(padded)))[: len(chunk)]
+    return out
+
+
+@eqx.filter_jit
+def _batched(model, frames):
+    return jax.vmap(model)(frames)
+
+
+def add_features(folder: str | Path, backbone, *, batch: int = 64, progress: bool = True) -> str:
+    """Compute and cache `backbone`'s features of every frame of a dataset with frames
+    (shard by shard, each recorded as soon as written: resumable). Returns the key the
+    features are stored under (the backbone's `name`)."""
+    folder = Path(folder)
+    key = _key(backbone)
+    manifest = read_manifest(folder)
+    frames_info = manifest.get("frames")
+    if not frames_info:
+        raise DatasetError(f"{folder}: the dataset has no frames; generate it with --frames")
+    source = {k: v for k, v in frames_info.items() if k != "files"}
+    store = manifest.setdefault("features", {})
+    info = store.get(key) or {"dim": backbone.dim, "frames": source, "files": {}}
+    if info["dim"] != backbone.dim or info["frames"] != source:
+        raise DatasetError(
+            f"{folder}: holds {key!r} features of dimension {info['dim']} computed from frames "
+            f"{info['frames']}; the backbone gives {backbone.dim} from frames {source}. Use "
+            "another backbone name, or remove its files and the manifest entry"
+        )
+    info["files"] = {
+        s: e
+        for s, e in info["files"].items()
+        if (folder / e["file"]).is_file() and sha256(folder / e["file"]) == e["sha256"]
+    }
+    store[key] = info
+    write_manifest(folder, manifest)
+    shards = sorted(manifest["shards"], key=lambda s: s["episodes"][0])
+    todo = [s for s in shards if s["file"] not in info["files"]]
+    from tqdm.auto import tqdm
+
+    frames_total = sum((s["episodes"][1] - s["episodes"][0]) for s in todo) * (
+        manifest["steps"] + 1
+    )
+    with tqdm(
+        total=frames_total, desc=f"features ({key})", unit="frame", disable=not progress
+    ) as bar:
+        for shard in todo:
+            arrays = load_frames(folder, shard, manifest)
+            n, steps = arrays["frames"].shape[:2]
+            flat = arrays["frames"].reshape(n * steps, *arrays["frames"].shape[2:])
+            feats = compute_features(backbone, flat, batch=batch).reshape(n, steps, -1)
+            name = features_name(key, shard["file"])
+            with atomic_path(folder / name) as tmp:
+                with open(tmp, "wb") as f:
+                    np.savez(f, features=feats, episode=arrays["episode"])
+                digest = sha256(tmp)
+            info["files"][shard["file"]] = {"file": name, "sha256": digest}
+            write_manifest(folder, manifest)
+            bar.update(n * steps)
+    return key
+
+
+def load_features(
+    folder: str | Path, key: str, shard: dict, manifest: dict | None = None
+) -> np.ndarray:
+    """`(n, S + 1, dim)` cached features of one shard, checked (presence, checksum,
+    shape)."""
+    folder = Path(folder)
+    manifest = read_manifest(folder) if manifest is None else manifest
+    info = manifest.get("features", {}).get(key)
+    if info is None:
+        known = sorted(manifest.get("features", {}))
+        raise DatasetError(
+            f"{folder}: no {key!r} features (cached: {known or 'none'}); run add_features"
+        )
+    entry = info["files"].get(shard["file"])
+    path = folder / (entry["file"] if entry else features_name(key, shard["file"]))
+    if entry is None or not path.is_file():
+        raise DatasetError(f"{path}: features file is missing; {REPAIR_FEATURES}")
+    if sha256(path) != entry["sha256"]:
+        raise DatasetError(f"{path}: checksum mismatch (truncated or modified); {REPAIR_FEATURES}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            feats = data["features"]
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
+        raise DatasetError(f"{path}: unreadable features file ({err})") from None
+    start, stop = shard["episodes"]
+    expect = (stop - start, int(manifest["steps"]) + 1, int(info["dim"]))
+    if feats.shape != expect:
+        raise DatasetError(f"{path}: features of shape {feats.shape}, expected {expect}")
+    return feats
