@@ -69,6 +69,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "'auto' joins the cluster this machine belongs to, ray://HOST:PORT a remote one; "
         "this process writes every shard, and the files are the same as without Ray",
     )
+    parser.add_argument(
+        "--frames",
+        action="store_true",
+        help="also render a top-down camera frame of every state (needs pip install "
+        "'inverse-games[render]'); resumable, and a dataset generated without frames gets "
+        "them added",
+    )
+    parser.add_argument(
+        "--frame-size",
+        type=int,
+        default=96,
+        help="frame size in pixels with --frames (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--cue",
+        choices=("none", "colour", "type"),
+        default="none",
+        help="the opponent's visual intent cue (intersection): 'colour', a blue car turns "
+        "left and a red car goes straight (50/50); 'type', 20%% are trucks, which never "
+        "turn left, and cars turn left or go straight 50/50; 'none' (default), no cue",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -92,6 +113,12 @@ def _check(args: argparse.Namespace) -> None:
                 "--ray-address needs Ray, which is not installed here: "
                 "pip install 'inverse-games[ray]'"
             )
+    if args.frames and not 16 <= args.frame_size <= 1024:
+        raise ValueError(f"--frame-size must lie in 16..1024 pixels, got {args.frame_size}")
+    if args.frames and importlib.util.find_spec("pygame") is None:
+        raise ValueError("--frames needs pygame-ce: pip install 'inverse-games[render]'")
+    if args.cue != "none" and args.scenario != "intersection":
+        raise ValueError(f"--cue is an option of the intersection, not of {args.scenario!r}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(
@@ -109,9 +136,10 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from ..data import generate_dataset, load_dataset
+    from ..data import FrameConfig, generate_dataset, load_dataset
 
-    scenario = SCENARIOS[args.scenario]()
+    options = {"cue": args.cue} if args.cue != "none" else {}
+    scenario = SCENARIOS[args.scenario](**options)
     workers = args.workers
     if workers is None:
         # Ray's tasks get no GPU (they run on CPU whatever this process uses).
@@ -128,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         workers=workers,
         ray_address=args.ray_address,
+        frames=FrameConfig(size=args.frame_size) if args.frames else None,
     )
     summary = load_dataset(out).summary()
     print(", ".join(f"{k}={v}" for k, v in summary.items()))

@@ -52,6 +52,18 @@ def scenario_config(scenario: AbstractScenario) -> dict:
     return {"name": scenario.name, "config": fields}
 
 
+def same_scenario(a, b) -> bool:
+    """Whether two stored scenario entries (`scenario_config`) name the same scenario: both
+    are read back through their class first, so an entry written before the scenario
+    gained a field (which then takes its default) equals one that lists the default."""
+    if a == b:
+        return True
+    try:
+        return scenario_config(scenario_from_config(a)) == scenario_config(scenario_from_config(b))
+    except (DatasetError, TypeError, ValueError, AttributeError):
+        return False
+
+
 def scenario_from_config(entry: dict) -> AbstractScenario:
     name = entry.get("name")
     if name not in SCENARIOS:
@@ -203,7 +215,15 @@ def generate_dataset(
         "extra_window_arrays": [],
     }
     if old is not None:
-        diff = [k for k in _SETTINGS if old.get(k) != settings[k]]
+        diff = [
+            k
+            for k in _SETTINGS
+            if not (
+                same_scenario(old.get(k), settings[k])
+                if k == "scenario"
+                else old.get(k) == settings[k]
+            )
+        ]
         if diff:
             raise DatasetError(
                 f"{out}: holds a dataset with other settings ({', '.join(diff)}); choose "

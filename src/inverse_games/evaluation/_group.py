@@ -78,7 +78,13 @@ def screen_trials(
     settings = {"seed": seed, "chunk": chunk, "steps": steps, "scenario": _scenario_id(scenario)}
     path = out / SCREEN_FILE
     info = json.loads(path.read_text()) if path.is_file() else {"settings": settings, "chunks": {}}
-    if info.get("settings") != settings:
+    stored = info.get("settings")
+    if not (
+        isinstance(stored, dict)
+        and {k: v for k, v in stored.items() if k != "scenario"}
+        == {k: v for k, v in settings.items() if k != "scenario"}
+        and same_scenario(stored.get("scenario"), settings["scenario"])
+    ):
         raise StudyError(
             f"{path}: screened with other settings ({info.get('settings')}); use another --out"
         )
@@ -145,6 +151,12 @@ def screen_trials(
     info["found"] = {k: v for k, v in result.items() if k != "trial_ids"}
     _write_json(path, info)
     return result
+
+
+def same_scenario(a, b) -> bool:
+    from ..data import same_scenario as same
+
+    return same(a, b)
 
 
 def _scenario_id(scenario) -> dict:

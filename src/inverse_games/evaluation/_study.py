@@ -34,7 +34,7 @@ import numpy as np
 
 from .._io import atomic_path
 from .._parallel import run_tasks
-from ..data import episode_keys, scenario_config
+from ..data import episode_keys, same_scenario, scenario_config
 from ..inference import TrainedRun
 from ..scenarios import AbstractScenario
 from ..simulation import simulate
@@ -176,7 +176,12 @@ def _check_same(path: Path, old: dict, new: dict) -> None:
     """Refuse to resume a study with other settings, naming what differs."""
     diffs = []
     for key in ("version", "scenario", "x64"):
-        if old.get(key) != new.get(key):
+        same = (
+            same_scenario(old.get(key), new.get(key))
+            if key == "scenario"
+            else old.get(key) == new.get(key)
+        )
+        if not same:
             diffs.append(f"{key}: {old.get(key)!r} -> {new.get(key)!r}")
     if old.get("run", {}).get("model_sha256") != new["run"]["model_sha256"]:
         before = old.get("run", {}).get("folder")

@@ -1,0 +1,92 @@
+"""Perception benchmark: rendering frames and computing their visual features.
+
+Writes bench/results/perception.json with
+- frames_per_s: top-down intersection frames drawn per second (`IntersectionRenderer`,
+  with nuisance: texture, lighting, camera pose, sensor noise), at 96 and 224 pixels;
+  median over 5 runs of 100 frames, one process;
+- feature_ms_per_frame: EfficientNet-Lite0 features per frame (JAX, float32), for batches
+  of 1 (the planner's per-step perception) and 64 (caching a dataset), at 96 pixels and
+  resized to 224; median of 5 runs after JIT warm-up;
+- perception_step_ms: one planning step's perception of one opponent, frame to
+  features (render + backbone, batch 1, 96 px).
+
+Usage: python bench/perception.py
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from inverse_games._io import atomic_path
+from inverse_games.perception import efficientnet_lite0
+from inverse_games.rendering import Camera, IntersectionRenderer, NuisanceRange, sample_looks
+from inverse_games.scenarios import Intersection
+
+HERE = Path(__file__).resolve().parent
+
+
+def _median_time(fn, repeats: int = 5) -> float:
+    times = []
+    for _ in range(repeats):
+        tic = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - tic)
+    return float(np.median(times))
+
+
+def frames_per_s(size: int, n: int = 100) -> float:
+    scenario = Intersection()
+    renderer = IntersectionRenderer(camera=Camera(size=size))
+    rng = np.random.default_rng(0)
+    state = np.asarray(scenario.approach_state())
+    looks = sample_looks("colour", 0, rng=rng)[:2]
+    nuisances = [NuisanceRange().sample(rng=rng) for _ in range(n)]
+
+    def draw():
+        for nuisance in nuisances:
+            renderer.render_state(state, looks, nuisance)
+
+    return n / _median_time(draw)
+
+
+def feature_ms(batch: int, size: int, resize: int | None) -> float:
+    backbone = efficientnet_lite0(resize=resize)
+    run = jax.jit(jax.vmap(backbone))
+    frames = jnp.asarray(
+        np.random.default_rng(0).integers(0, 256, (batch, size, size, 3)), jnp.uint8
+    )
+    run(frames).block_until_ready()
+    return 1e3 * _median_time(lambda: run(frames).block_until_ready()) / batch
+
+
+def main() -> None:
+    sys.path.insert(0, str(HERE))
+    from solver import machine
+
+    results = {"machine": machine()}
+    results["frames_per_s"] = {str(s): frames_per_s(s) for s in (96, 224)}
+    print("frames/s:", results["frames_per_s"])
+    results["feature_ms_per_frame"] = {
+        f"batch{b}_{s}px" + ("" if r is None else f"_resized{r}"): feature_ms(b, s, r)
+        for b, s, r in ((1, 96, None), (64, 96, None), (1, 96, 224), (64, 96, 224))
+    }
+    print("feature ms/frame:", results["feature_ms_per_frame"])
+    results["perception_step_ms"] = (
+        1e3 / results["frames_per_s"]["96"] + results["feature_ms_per_frame"]["batch1_96px"]
+    )
+    print(f"perception per step: {results['perception_step_ms']:.1f} ms")
+    out = HERE / "results" / "perception.json"
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
