@@ -1,0 +1,299 @@
+"""A belief from trajectories and camera frames, which works with either one missing.
+
+`MultiModalVAE` keeps the trajectory model's decoder, latent prior and normaliser
+(`base`, a `StructuredVAE` whose latent is the box map of the goal) and replaces its
+encoder by `FusedEncoder`: a tower per modality (the observation window; the frame's
+visual features) and a fusion network over both towers' outputs and their presence
+flags, giving the mixture posterior `q(c, z | y?, f?)` of `StructuredVAE.encode`.
+
+Why one fused network trained with modality sub-sampling, rather than a product of
+per-modality experts (MVAE): a product `q(z | y) q(z | f) / p(z)` is the posterior only
+if the frame and the window are independent given the latent. They are not: the frame
+at the end of a window shows the cars where the window's last steps put them, so a
+product counts the positional evidence twice and is overconfident. Trained on examples
+whose modalities are dropped at random (`fit_multimodal`), the fused encoder learns each
+subset's posterior, the overlap included.
+
+Training is neural posterior estimation on real data: the targets are the episodes'
+goals estimated from their closed-loop replays (`fit_episodes`, accurate to about 0.005
+against posterior widths of 0.02), so no image has to be simulated, and the frames'
+looks (which colour or vehicle type goes with which intent) are learned from the data.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Float, Int, PRNGKeyArray
+
+from ._model import MLP, StructuredVAE
+
+MODALITIES = ("trajectory", "image")
+# Per training example: both modalities, the trajectory only, the frame only.
+SUBSETS = ((True, True), (True, False), (False, True))
+
+
+class FusedEncoder(eqx.Module):
+    """`q(c, z | y?, f?)`: towers `trajectory` `(k,) -> (H,)` and `image` `(F,) -> (H,)`
+    (ReLU MLPs, ReLU on their outputs), and `fusion` `(2 H + 2,) -> (K (2 L + 1),)` over
+    the towers' outputs (zero for a missing modality) and the two presence flags.
+    `feature_mean`, `feature_std` `(F,)` z-normalise the visual features."""
+
+    trajectory: MLP
+    image: MLP
+    fusion: MLP
+    feature_mean: Float[Array, " F"]
+    feature_std: Float[Array, " F"]
+
+    def __call__(
+        self,
+        y: Float[Array, " k"],
+        f: Float[Array, " F"],
+        has_y: Array,
+        has_f: Array,
+    ) -> Float[Array, " out"]:
+        """The raw output for a normalised window `y` and raw features `f`; a modality
+        whose flag is off is ignored (its input may hold anything finite)."""
+        h_y = jax.nn.relu(self.trajectory(y)) * has_y
+        h_f = jax.nn.relu(self.image((f - self.feature_mean) / self.feature_std)) * has_f
+        flags = jnp.stack([has_y, has_f]).astype(y.dtype)
+        return self.fusion(jnp.concatenate([h_y, h_f, flags]))
+
+
+class MultiModalVAE(eqx.Module):
+    """A structured VAE whose posterior reads a window, a frame's features, or both
+    (module docstring). `encode` and `sample_posterior` take `observation` (the raw
+    window, `(k,)`) and `features` (`(F,)`), each optional; the prior, the decoder and
+    the rest are `base`'s. Acts on one example; `jax.vmap` for batches."""
+
+    base: StructuredVAE
+    encoder: FusedEncoder
+
+    def __init__(
+        self,
+        base: StructuredVAE,
+        feature_mean: Float[Array, " F"],
+        feature_std: Float[Array, " F"],
+        *,
+        widths: tuple[int, ...] = (512,),
+        tower: int = 256,
+        key: PRNGKeyArray,
+    ):
+        """`base`: the trajectory model (its prior and decoder are kept); the features'
+        normaliser `(F,)`; `widths` the hidden widths of each tower and of the fusion
+        network, `tower` the towers' output size."""
+        feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
+        if feature_mean.ndim != 1 or feature_mean.shape != feature_std.shape:
+            raise ValueError(
+                f"MultiModalVAE: feature_mean {feature_mean.shape} and feature_std "
+                f"{feature_std.shape} must be equal 1-D shapes"
+            )
+        k_y, k_f, k_u = jax.random.split(key, 3)
+        n_c, n_l = base.components, base.latent_dim
+        out = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
+        dtype = base.obs_mean.dtype
+        self.base = base
+        self.encoder = FusedEncoder(
+            trajectory=MLP(base.obs_dim, tower, widths, key=k_y),
+            image=MLP(feature_mean.shape[0], tower, widths, key=k_f),
+            fusion=MLP(2 * tower + 2, out, widths, key=k_u),
+            feature_mean=feature_mean.astype(dtype),
+            feature_std=feature_std.astype(dtype),
+        )
+
+    @property
+    def obs_dim(self) -> int:
+        return self.base.obs_dim
+
+    @property
+    def feature_dim(self) -> int:
+        return self.encoder.feature_mean.shape[0]
+
+    def __getattr__(self, name):
+        # Everything the trajectory model knows (prior, decoder, box, noise) is `base`'s.
+        if name in ("base", "encoder"):
+            raise AttributeError(name)
+        return getattr(self.base, name)
+
+    def _inputs(self, observation, features):
+        dtype = self.base.obs_mean.dtype
+        if observation is None and features is None:
+            raise ValueError("MultiModalVAE: give an observation window, features, or both")
+        if observation is None:
+            y, has_y = jnp.zeros((self.obs_dim,), dtype), jnp.zeros((), dtype)
+        else:
+            y = jnp.asarray(observation, dtype)
+            if y.shape != (self.obs_dim,):
+                raise ValueError(
+                    f"MultiModalVAE: observation has shape {y.shape}, the model reads windows "
+                    f"of ({self.obs_dim},)"
+                )
+            y, has_y = self.base.normalise(y), jnp.ones((), dtype)
+        if features is None:
+            f, has_f = self.encoder.feature_mean, jnp.zeros((), dtype)
+        else:
+            f = jnp.asarray(features, dtype)
+            if f.shape != (self.feature_dim,):
+                raise ValueError(
+                    f"MultiModalVAE: features have shape {f.shape}, the model reads "
+                    f"({self.feature_dim},) (the backbone it was trained with)"
+                )
+            has_f = jnp.ones((), dtype)
+        return y, f, has_y, has_f
+
+    def _split(self, out):
+        n_c, n_l = self.base.components, self.base.latent_dim
+        gauss = out[: n_c * 2 * n_l].reshape(n_c, 2, n_l)
+        logits = out[n_c * 2 * n_l :] if n_c > 1 else jnp.zeros((1,), out.dtype)
+        std = jax.nn.softplus(gauss[:, 1]) + self.base.min_scale
+        return jax.nn.log_softmax(logits), gauss[:, 0], std
+
+    def encode(
+        self,
+        observation: Float[Array, " k"] | None = None,
+        features: Float[Array, " F"] | None = None,
+    ) -> tuple[Float[Array, " K"], Float[Array, "K L"], Float[Array, "K L"]]:
+        """`q(c, z | y?, f?)`: log component probabilities `(K,)` and per component the
+        Gaussian's mean and standard deviation `(K, L)`, as `StructuredVAE.encode`."""
+        return self._split(self.encoder(*self._inputs(observation, features)))
+
+    def encode_masked(self, y_norm, f, has_y, has_f):
+        """`encode` on normalised windows with explicit presence flags (training)."""
+        return self._split(self.encoder(y_norm, f, has_y, has_f))
+
+    def sample_posterior(
+        self,
+        observation: Float[Array, " k"] | None,
+        n: int,
+        *,
+        key: PRNGKeyArray,
+        features: Float[Array, " F"] | None = None,
+    ) -> Float[Array, "n d"]:
+        """`n` samples of the hidden parameters given a window, a frame's features, or
+        both (the encoder once, the decoder `n` times, no game solve)."""
+        return self.base._sample(*self.encode(observation, features), n, key)
+
+    def sample_prior(self, n: int, *, key: PRNGKeyArray) -> Float[Array, "n d"]:
+        return self.base.sample_prior(n, key=key)
+
+    def astype(self, dtype) -> MultiModalVAE:
+        return jax.tree_util.tree_map(
+            lambda x: x.astype(dtype) if eqx.is_inexact_array(x) else x, self
+        )
+
+
+def _log_q(model: MultiModalVAE, y, f, has_y, has_f, c, z):
+    log_w, means, stds = model.encode_masked(y, f, has_y, has_f)
+    m, s = means[c], stds[c]
+    return log_w[c] + jnp.sum(-0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi))
+
+
+def _loss(encoder, model, y, f, has_y, has_f, c, z):
+    model = eqx.tree_at(lambda m: m.encoder, model, encoder)
+    log_q = jax.vmap(_log_q, in_axes=(None, 0, 0, 0, 0, 0, 0))(model, y, f, has_y, has_f, c, z)
+    return -jnp.mean(log_q)
+
+
+@eqx.filter_jit
+def _step(encoder, opt_state, model, y, f, has_y, has_f, c, z, optimizer):
+    loss, grads = eqx.filter_value_and_grad(_loss)(encoder, model, y, f, has_y, has_f, c, z)
+    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(encoder, eqx.is_array))
+    return eqx.apply_updates(encoder, updates), opt_state, loss
+
+
+def subset_flags(n: int, rng: np.random.Generator, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """Presence flags `(n,)` of each modality for `n` examples: both present for half,
+    the trajectory only and the frame only for a quarter each (`SUBSETS`)."""
+    pick = rng.choice(3, size=n, p=(0.5, 0.25, 0.25))
+    flags = np.asarray(SUBSETS, dtype)[pick]
+    return flags[:, 0], flags[:, 1]
+
+
+def fit_multimodal(
+    model: MultiModalVAE,
+    observations: Float[Array, "N k"],
+    features: Float[Array, "N F"],
+    components: Int[Array, " N"],
+    latents: Float[Array, "N L"],
+    *,
+    key: PRNGKeyArray,
+    steps: int = 6000,
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+    validation: tuple | None = None,
+    check_every: int = 250,
+) -> tuple[MultiModalVAE, Float[np.ndarray, " steps"], list[float]]:
+    """The fused encoder fitted by maximum likelihood of the examples' `(c, z)` under
+    `q(c, z | subset)`, each example's modalities sub-sampled afresh every step
+    (`subset_flags`); Adam with a cosine decay to 5%.
+
+    `validation`: `(observations, features, components, latents)` of held-out examples
+    (other episodes). Every `check_every` steps their loss is measured, with every
+    modality subset equally, and the encoder of the lowest one is returned (early
+    stopping). Why: the frames of one episode are all alike, so a network can learn to
+    recognise an episode from its frame noise and recall its goal; on new episodes that
+    is a confident wrong posterior. Returns the model, the losses `-mean log q` per
+    step, and the validation losses (empty without `validation`)."""
+    y = np.asarray(observations)
+    f, c, z = np.asarray(features), np.asarray(components), np.asarray(latents)
+    n = len(y)
+    if not (len(f) == len(c) == len(z) == n > 0):
+        raise ValueError(
+            f"fit_multimodal: observations {y.shape}, features {f.shape}, components "
+            f"{c.shape} and latents {z.shape} must share a leading size > 0"
+        )
+    if y.shape[1:] != (model.obs_dim,) or f.shape[1:] != (model.feature_dim,):
+        raise ValueError(
+            f"fit_multimodal: windows ({model.obs_dim},) and features ({model.feature_dim},) "
+            f"per example, got {y.shape[1:]} and {f.shape[1:]}"
+        )
+    dtype = model.base.obs_mean.dtype
+    y_norm = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(y, dtype)))
+    schedule = optax.cosine_decay_schedule(float(learning_rate), int(steps), alpha=0.05)
+    optimizer = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
+    encoder = model.encoder
+    opt_state = optimizer.init(eqx.filter(encoder, eqx.is_array))
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    size = min(batch_size, n)
+    losses, val_losses = [], []
+    best = (np.inf, encoder)
+    if validation is not None:
+        val = _validation_batch(model, validation, dtype)
+    for step in range(int(steps)):
+        if validation is not None and step % check_every == 0:
+            v = float(_loss(encoder, model, *val))
+            val_losses.append(v)
+            if v < best[0]:
+                best = (v, encoder)
+        idx = rng.choice(n, size, replace=False)
+        has_y, has_f = subset_flags(size, rng, dtype)
+        encoder, opt_state, loss = _step(
+            encoder, opt_state, model, jnp.asarray(y_norm[idx]), jnp.asarray(f[idx], dtype),
+            jnp.asarray(has_y), jnp.asarray(has_f), jnp.asarray(c[idx]),
+            jnp.asarray(z[idx], dtype), optimizer,
+        )  # fmt: skip
+        losses.append(loss)
+    if validation is not None:
+        v = float(_loss(encoder, model, *val))
+        val_losses.append(v)
+        if v < best[0]:
+            best = (v, encoder)
+        encoder = best[1]
+    fitted = eqx.tree_at(lambda m: m.encoder, model, encoder)
+    return fitted, np.asarray(jnp.stack(losses)), val_losses
+
+
+def _validation_batch(model, validation, dtype):
+    """Held-out examples, each once per modality subset (`SUBSETS`)."""
+    y, f, c, z = (np.asarray(a) for a in validation)
+    y = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(y, dtype)))
+    flags = np.asarray(SUBSETS, dtype)
+    rep = len(SUBSETS)
+    return (
+        jnp.asarray(np.tile(y, (rep, 1))), jnp.asarray(np.tile(f, (rep, 1)), dtype),
+        jnp.asarray(np.repeat(flags[:, 0], len(y))), jnp.asarray(np.repeat(flags[:, 1], len(y))),
+        jnp.asarray(np.tile(c, rep)), jnp.asarray(np.tile(z, (rep, 1)), dtype),
+    )  # fmt: skip

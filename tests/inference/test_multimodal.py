@@ -1,0 +1,116 @@
+"""The fused multi-modal posterior against the exact one, on a problem with a closed-form
+posterior and no game: a 1-D goal from a two-mode prior, a "window" `y = a g + noise`
+(linear Gaussian) and "features" that show the goal's mode only (a look: `3 e_c +
+noise`). Exact posteriors on a grid: `p(g | y) ∝ p(g) N(y; a g, s^2)`; with the frame,
+`p(g | y, f) ∝ p(g | y) restricted to the frame's mode`; the frame alone, that mode's
+prior Gaussian."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from inverse_games.inference import StructuredVAE, VAEConfig
+from inverse_games.inference._empirical import with_box_prior
+from inverse_games.inference._multimodal import MultiModalVAE, fit_multimodal
+
+A = np.array([1.0, 0.6, 0.3, 0.1])
+NOISE = 0.4  # the window's noise: one window leaves both modes possible, often
+MEANS, STD = np.array([-0.5, 0.5]), 0.15
+GRID = np.linspace(-1, 1, 2001)
+F = 8
+
+
+def _data(n, rng):
+    c = rng.integers(0, 2, n)
+    g = np.clip(MEANS[c] + STD * rng.standard_normal(n), -1, 1)
+    y = g[:, None] * A + NOISE * rng.standard_normal((n, len(A)))
+    f = 0.3 * rng.standard_normal((n, F))
+    f[np.arange(n), c] += 3.0
+    return y, f, c, g
+
+
+def _exact(y, mode=None):
+    """Posterior mean and mode mass on a grid (`mode` restricts to one prior component)."""
+    parts = [np.exp(-0.5 * ((GRID - m) / STD) ** 2) for m in MEANS]
+    prior = parts[mode] if mode is not None else parts[0] + parts[1]
+    like = np.exp(-0.5 * np.sum((y[:, None, :] - GRID[None, :, None] * A) ** 2, -1) / NOISE**2)
+    post = prior * like
+    post /= post.sum(1, keepdims=True)
+    return post @ GRID, post[:, GRID > 0].sum(1)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(0)
+    y, f, c, g = _data(20000, rng)
+    yv, fv, cv, gv = _data(1000, rng)
+    config = VAEConfig(
+        components=2, decoder_widths=(), decoder_output="clip", likelihood_noise=NOISE
+    )
+    base = StructuredVAE(config, y.mean(0), y.std(0), ((-1.0,), (1.0,)), key=jax.random.PRNGKey(0))
+    base = with_box_prior(base, np.array([0.5, 0.5]), MEANS[:, None], np.full((2, 1), STD))
+    model = MultiModalVAE(
+        base, f.mean(0), f.std(0), widths=(128,), tower=32, key=jax.random.PRNGKey(1)
+    )
+    model, losses, val = fit_multimodal(
+        model, y, f, c, g[:, None], key=jax.random.PRNGKey(2), steps=2000, batch_size=256,
+        learning_rate=1e-3, validation=(yv, fv, cv, gv[:, None]),
+    )  # fmt: skip
+    return model, losses, val
+
+
+def _moments(model, y, f):
+    """Posterior mean and mass on g > 0 from 4000 samples per example."""
+    keys = jax.random.split(jax.random.PRNGKey(5), len(y if y is not None else f))
+
+    def one(yy, ff, k):
+        return model.sample_posterior(yy, 4000, key=k, features=ff)[:, 0]
+
+    s = jax.jit(jax.vmap(one, in_axes=(None if y is None else 0, None if f is None else 0, 0)))(
+        None if y is None else jnp.asarray(y), None if f is None else jnp.asarray(f), keys
+    )
+    s = np.asarray(s)
+    return s.mean(1), (s > 0).mean(1), s.std(1)
+
+
+def test_each_subset_of_modalities_gives_the_exact_posterior(fitted):
+    model, losses, val = fitted
+    assert losses[-200:].mean() < losses[:10].mean() - 1.0 and min(val) < val[0] - 1.0
+    rng = np.random.default_rng(9)
+    y, f, c, g = _data(200, rng)
+    # The window alone: the exact posterior under the prior and the linear likelihood.
+    mean, mass, _ = _moments(model, y, None)
+    exact_mean, exact_mass = _exact(y)
+    assert np.sqrt(np.mean((mean - exact_mean) ** 2)) < 0.04
+    assert np.mean(np.abs(mass - exact_mass)) < 0.03
+    # The frame alone: its mode, with that mode's prior location and width.
+    mean, mass, std = _moments(model, None, f)
+    assert np.mean(np.where(c == 1, mass, 1 - mass)) > 0.97
+    assert np.mean(np.abs(mean - MEANS[c])) < 0.04
+    np.testing.assert_allclose(np.median(std), STD, rtol=0.25)
+    # Both: the window's posterior inside the frame's mode; sharper than either alone.
+    mean, mass, _ = _moments(model, y, f)
+    exact_both = np.array([_exact(y[i : i + 1], mode=int(c[i]))[0][0] for i in range(len(y))])
+    assert np.sqrt(np.mean((mean - exact_both) ** 2)) < 0.04
+    assert np.mean(np.where(c == 1, mass, 1 - mass)) > 0.97
+    assert np.sqrt(np.mean((mean - g) ** 2)) < np.sqrt(np.mean((exact_mean - g) ** 2))
+
+
+def test_inputs_are_checked(fitted):
+    model = fitted[0]
+    with pytest.raises(ValueError, match="give an observation window, features, or both"):
+        model.encode()
+    with pytest.raises(ValueError, match=r"observation has shape \(3,\).*\(4,\)"):
+        model.encode(jnp.zeros(3))
+    with pytest.raises(ValueError, match=r"features have shape \(1280,\).*\(8,\)"):
+        model.encode(None, jnp.zeros(1280))
+    with pytest.raises(ValueError, match="share a leading size"):
+        fit_multimodal(
+            model, np.zeros((3, 4)), np.zeros((2, F)), np.zeros(3, int), np.zeros((3, 1)),
+            key=jax.random.PRNGKey(0), steps=1,
+        )  # fmt: skip
+    # The trajectory model's attributes are the base's.
+    assert model.components == 2 and model.obs_dim == 4 and model.feature_dim == F
