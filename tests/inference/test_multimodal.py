@@ -1,4 +1,4 @@
-"""The fused multi-modal posterior against the exact one, on a problem with a closed-form
+"""The joint fusion's multi-modal posterior against the exact one, on a problem with a closed-form
 posterior and no game: a 1-D goal from a two-mode prior, a "window" `y = a g + noise`
 (linear Gaussian) and "features" that show the goal's mode only (a look: `3 e_c +
 noise`). Exact posteriors on a grid: `p(g | y) ∝ p(g) N(y; a g, s^2)`; with the frame,
@@ -53,8 +53,9 @@ def fitted():
     base = StructuredVAE(config, y.mean(0), y.std(0), ((-1.0,), (1.0,)), key=jax.random.PRNGKey(0))
     base = with_box_prior(base, np.array([0.5, 0.5]), MEANS[:, None], np.full((2, 1), STD))
     model = MultiModalVAE(
-        base, f.mean(0), f.std(0), widths=(128,), tower=32, key=jax.random.PRNGKey(1)
-    )
+        base, f.mean(0), f.std(0), fusion="joint", widths=(128,), tower=32,
+        key=jax.random.PRNGKey(1),
+    )  # fmt: skip
     model, losses, val = fit_multimodal(
         model, y, f, c, g[:, None], key=jax.random.PRNGKey(2), steps=2000, batch_size=256,
         learning_rate=1e-3, validation=(yv, fv, cv, gv[:, None]),

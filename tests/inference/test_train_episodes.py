@@ -3,6 +3,8 @@ prior must sit where the data's goals are (location and spread, not only mode ma
 and the encoder's posterior means must be as close to the true goals as the exact
 posterior's under that prior (the toy's observation is affine in the goal)."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -79,3 +81,72 @@ def test_refit_refuses_an_episodes_run(episodes_run, toy_dataset):
 
     with pytest.raises(RunError, match="whole episodes"):
         refit_run(episodes_run, toy_dataset, rounds=1, steps=1, progress=False)
+
+
+# ---- the image modality on top (train_multimodal) ---------------------------------------------
+def _with_looks(dataset_folder, out):
+    """A copy of the toy dataset with cached "features" of a look: `3 e_m + noise` with `m`
+    the mode of the episode's goal (the colour cue's stand-in), one per state."""
+    import json
+    import shutil
+
+    from inverse_games.data._format import sha256, write_manifest
+
+    folder = Path(shutil.copytree(dataset_folder, out))
+    manifest = json.loads((folder / "manifest.json").read_text())
+    files = {}
+    rng = np.random.default_rng(0)
+    for shard in manifest["shards"]:
+        with np.load(folder / shard["file"]) as a:
+            truth, n_states = a["truth"], a["states"].shape[1]
+        feats = 0.3 * rng.standard_normal((len(truth), n_states, 6)).astype(np.float32)
+        feats[np.arange(len(truth)), :, (truth[:, 0] > 0).astype(int)] += 3.0
+        name = "features-look-" + shard["file"].removeprefix("shard-")
+        np.savez(folder / name, features=feats, episode=np.arange(*shard["episodes"]))
+        files[shard["file"]] = {"file": name, "sha256": sha256(folder / name)}
+    manifest["features"] = {"look": {"dim": 6, "frames": {}, "files": files}}
+    write_manifest(folder, manifest)
+    return folder
+
+
+def test_the_image_modality_adds_the_look_and_works_alone(
+    episodes_run, toy_dataset, toy_run, tmp_path
+):
+    import shutil
+
+    from inverse_games.inference import FusionConfig, MultiModalVAE, RunError, train_multimodal
+
+    data = load_dataset(_with_looks(toy_dataset, tmp_path / "data"))
+    run_folder = Path(shutil.copytree(episodes_run, tmp_path / "run"))
+    config = FusionConfig(widths=(64,), steps=500, seed=1)
+    entry = train_multimodal(data, run_folder, backbone="look", config=config, progress=False)
+    assert entry["feature_dim"] == 6 and entry["train_windows"] > entry["held_out_windows"] > 0
+    run = load_run(run_folder)
+    assert isinstance(run.model, MultiModalVAE)
+    val = data.windows("val")
+    feats = data.window_features("look", "val")
+    truth = val["window_truth"][:, 0]
+    keys = jax.random.split(jax.random.PRNGKey(3), len(truth))
+    frame_only = np.stack(
+        [np.asarray(run.model.sample_posterior(None, 400, key=k, features=f))[:, 0]
+         for f, k in zip(feats, keys, strict=True)]
+    )  # fmt: skip
+    # The frame alone: the look gives the mode on episodes the fit never saw.
+    right = np.where(truth > 0, (frame_only > 0).mean(1), (frame_only < 0).mean(1))
+    assert right.mean() > 0.95
+    both = np.stack(
+        [np.asarray(run.model.sample_posterior(y, 400, key=k, features=f)).mean(0)[0]
+         for y, f, k in zip(val["observations"], feats, keys, strict=True)]
+    )  # fmt: skip
+    traj = np.stack(
+        [np.asarray(run.model.sample_posterior(y, 400, key=k)).mean(0)[0]
+         for y, k in zip(val["observations"], keys, strict=True)]
+    )  # fmt: skip
+    # With the window as well: the trajectory model's posterior, within the frame's mode
+    # (the toy's windows pin the goal, so the look adds little there).
+    rmse = [float(np.sqrt(np.mean((m - truth) ** 2))) for m in (both, traj)]
+    assert rmse[0] < 0.05 and rmse[0] < rmse[1] + 0.005
+    # The trajectory model it extends is kept; a run trained by the ELBO is refused.
+    assert run.info["multimodal"]["trajectory_model"]["file"] == "model-00001.eqx"
+    with pytest.raises(RunError, match="trained by episodes"):
+        train_multimodal(data, toy_run, backbone="look", config=config, progress=False)

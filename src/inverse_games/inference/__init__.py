@@ -33,6 +33,7 @@ from ._metrics import (
     prior_report,
 )
 from ._model import MLP, StructuredVAE, gaussian_kl, moment_matched_prior
+from ._multimodal import CueExpert, FusedEncoder, MultiModalVAE, fit_multimodal
 from ._reference import (
     GridPosterior,
     ReferenceCacheError,
@@ -47,8 +48,15 @@ from ._run import TrainedRun, load_run, pretrained
 from ._simulated import simulate_episode_pairs
 from ._sleep import sleep_loss
 from ._train import train
+from ._train_multimodal import FusionConfig, train_multimodal
 
 __all__ = [
+    "CueExpert",
+    "FusedEncoder",
+    "FusionConfig",
+    "MultiModalVAE",
+    "fit_multimodal",
+    "train_multimodal",
     "is_box_map",
     "simulate_episode_pairs",
     "with_box_prior",

@@ -1,23 +1,31 @@
 """A belief from trajectories and camera frames, which works with either one missing.
 
 `MultiModalVAE` keeps the trajectory model's decoder, latent prior and normaliser
-(`base`, a `StructuredVAE` whose latent is the box map of the goal) and replaces its
-encoder by `FusedEncoder`: a tower per modality (the observation window; the frame's
-visual features) and a fusion network over both towers' outputs and their presence
-flags, giving the mixture posterior `q(c, z | y?, f?)` of `StructuredVAE.encode`.
+(`base`, a `StructuredVAE` whose latent is the box map of the goal) and adds an image
+path to its posterior `q(c, z | y?, f?)` (a mixture as `StructuredVAE.encode`), in one
+of two ways (`fusion`):
 
-Why one fused network trained with modality sub-sampling, rather than a product of
-per-modality experts (MVAE): a product `q(z | y) q(z | f) / p(z)` is the posterior only
-if the frame and the window are independent given the latent. They are not: the frame
-at the end of a window shows the cars where the window's last steps put them, so a
-product counts the positional evidence twice and is overconfident. Trained on examples
-whose modalities are dropped at random (`fit_multimodal`), the fused encoder learns each
-subset's posterior, the overlap included.
+- `"product"` (default): a product of experts over the discrete latent. The frame's
+  expert `CueExpert` is a classifier `q(c | f)` of the intent component from the
+  features; the posterior is `q(c | y) q(c | f) / p(c)` over components, and within a
+  component the trajectory model's `q(z | c, y)` (the prior's `p(z | c)` without a
+  window). Exact if the frame tells the intent and nothing more of the goal than the
+  window does; the trajectory path keeps its NPE encoder trained on plentiful simulated
+  episodes, and the expert is a small classifier trained on real frames.
+- `"joint"`: one fused network `FusedEncoder` over a tower per modality and presence
+  flags, trained with modality sub-sampling on real windows. It can learn anything the
+  frame says (and that it overlaps with the window: a product of a frame expert over
+  the goal itself would count the cars' positions, which both show, twice), but it is
+  fitted on the real episodes only, whose windows are near-copies of each other: it
+  learns to recognise an episode and recall its goal, so its held-out loss rises after
+  a few hundred steps (toy line: best at step 250 of 1500, then worse), and early
+  stopping leaves it less sharp than the product. Kept for frames that carry more than
+  the intent.
 
-Training is neural posterior estimation on real data: the targets are the episodes'
-goals estimated from their closed-loop replays (`fit_episodes`, accurate to about 0.005
-against posterior widths of 0.02), so no image has to be simulated, and the frames'
-looks (which colour or vehicle type goes with which intent) are learned from the data.
+Training is on real data: the targets are the episodes' goals estimated from their
+closed-loop replays (`fit_episodes`, accurate to about 0.005 against posterior widths of
+0.02), so no image has to be simulated, and the frames' looks (which colour or vehicle
+type goes with which intent) are learned from the data.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from jaxtyping import Array, Float, Int, PRNGKeyArray
 from ._model import MLP, StructuredVAE
 
 MODALITIES = ("trajectory", "image")
+FUSIONS = ("product", "joint")
 # Per training example: both modalities, the trajectory only, the frame only.
 SUBSETS = ((True, True), (True, False), (False, True))
 
@@ -63,6 +72,18 @@ class FusedEncoder(eqx.Module):
         return self.fusion(jnp.concatenate([h_y, h_f, flags]))
 
 
+class CueExpert(eqx.Module):
+    """The frame's expert of the `"product"` fusion: `log q(c | f)` `(K,)` from raw
+    features `f` `(F,)` (a ReLU MLP on z-normalised features, then a log-softmax)."""
+
+    classifier: MLP
+    feature_mean: Float[Array, " F"]
+    feature_std: Float[Array, " F"]
+
+    def __call__(self, f: Float[Array, " F"]) -> Float[Array, " K"]:
+        return jax.nn.log_softmax(self.classifier((f - self.feature_mean) / self.feature_std))
+
+
 class MultiModalVAE(eqx.Module):
     """A structured VAE whose posterior reads a window, a frame's features, or both
     (module docstring). `encode` and `sample_posterior` take `observation` (the raw
@@ -70,7 +91,7 @@ class MultiModalVAE(eqx.Module):
     the rest are `base`'s. Acts on one example; `jax.vmap` for batches."""
 
     base: StructuredVAE
-    encoder: FusedEncoder
+    encoder: FusedEncoder | CueExpert
 
     def __init__(
         self,
@@ -78,13 +99,17 @@ class MultiModalVAE(eqx.Module):
         feature_mean: Float[Array, " F"],
         feature_std: Float[Array, " F"],
         *,
+        fusion: str = "product",
         widths: tuple[int, ...] = (512,),
         tower: int = 256,
         key: PRNGKeyArray,
     ):
-        """`base`: the trajectory model (its prior and decoder are kept); the features'
-        normaliser `(F,)`; `widths` the hidden widths of each tower and of the fusion
-        network, `tower` the towers' output size."""
+        """`base`: the trajectory model (its prior, decoder and, for `"product"`, its
+        encoder are kept); the features' normaliser `(F,)`; `fusion` (module docstring);
+        `widths` the hidden widths of the expert, or of each tower and the fusion network,
+        and `tower` the towers' output size (`"joint"`)."""
+        if fusion not in FUSIONS:
+            raise ValueError(f"MultiModalVAE: fusion must be one of {FUSIONS}, got {fusion!r}")
         feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
         if feature_mean.ndim != 1 or feature_mean.shape != feature_std.shape:
             raise ValueError(
@@ -93,16 +118,24 @@ class MultiModalVAE(eqx.Module):
             )
         k_y, k_f, k_u = jax.random.split(key, 3)
         n_c, n_l = base.components, base.latent_dim
-        out = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
         dtype = base.obs_mean.dtype
+        mean, std = feature_mean.astype(dtype), feature_std.astype(dtype)
         self.base = base
+        if fusion == "product":
+            self.encoder = CueExpert(MLP(mean.shape[0], n_c, widths, key=k_f), mean, std)
+            return
+        out = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
         self.encoder = FusedEncoder(
             trajectory=MLP(base.obs_dim, tower, widths, key=k_y),
-            image=MLP(feature_mean.shape[0], tower, widths, key=k_f),
+            image=MLP(mean.shape[0], tower, widths, key=k_f),
             fusion=MLP(2 * tower + 2, out, widths, key=k_u),
-            feature_mean=feature_mean.astype(dtype),
-            feature_std=feature_std.astype(dtype),
+            feature_mean=mean,
+            feature_std=std,
         )
+
+    @property
+    def fusion(self) -> str:
+        return "product" if isinstance(self.encoder, CueExpert) else "joint"
 
     @property
     def obs_dim(self) -> int:
@@ -158,7 +191,18 @@ class MultiModalVAE(eqx.Module):
     ) -> tuple[Float[Array, " K"], Float[Array, "K L"], Float[Array, "K L"]]:
         """`q(c, z | y?, f?)`: log component probabilities `(K,)` and per component the
         Gaussian's mean and standard deviation `(K, L)`, as `StructuredVAE.encode`."""
-        return self._split(self.encoder(*self._inputs(observation, features)))
+        y, f, has_y, has_f = self._inputs(observation, features)
+        if self.fusion == "joint":
+            return self._split(self.encoder(y, f, has_y, has_f))
+        base = self.base
+        if observation is None:
+            log_w = base.prior_log_weights
+            means, stds = base.prior_gaussians
+        else:
+            log_w, means, stds = base.encode(observation)
+        if features is not None:  # q(c | y) q(c | f) / p(c), renormalised
+            log_w = jax.nn.log_softmax(log_w + self.encoder(f) - base.prior_log_weights)
+        return log_w, means, stds
 
     def encode_masked(self, y_norm, f, has_y, has_f):
         """`encode` on normalised windows with explicit presence flags (training)."""
@@ -192,6 +236,9 @@ def _log_q(model: MultiModalVAE, y, f, has_y, has_f, c, z):
 
 
 def _loss(encoder, model, y, f, has_y, has_f, c, z):
+    if isinstance(encoder, CueExpert):  # the classifier's cross-entropy: -log q(c | f)
+        log_q = jax.vmap(encoder)(f)
+        return -jnp.mean(jnp.take_along_axis(log_q, c[:, None], axis=1))
     model = eqx.tree_at(lambda m: m.encoder, model, encoder)
     log_q = jax.vmap(_log_q, in_axes=(None, 0, 0, 0, 0, 0, 0))(model, y, f, has_y, has_f, c, z)
     return -jnp.mean(log_q)
@@ -226,9 +273,11 @@ def fit_multimodal(
     validation: tuple | None = None,
     check_every: int = 250,
 ) -> tuple[MultiModalVAE, Float[np.ndarray, " steps"], list[float]]:
-    """The fused encoder fitted by maximum likelihood of the examples' `(c, z)` under
+    """The image path fitted to the examples: for `"product"`, the expert's
+    cross-entropy `-log q(c | f)` (the windows and latents are not used); for `"joint"`,
+    the fused encoder by maximum likelihood of the examples' `(c, z)` under
     `q(c, z | subset)`, each example's modalities sub-sampled afresh every step
-    (`subset_flags`); Adam with a cosine decay to 5%.
+    (`subset_flags`). Adam with a cosine decay to 5%.
 
     `validation`: `(observations, features, components, latents)` of held-out examples
     (other episodes). Every `check_every` steps their loss is measured, with every

@@ -23,8 +23,9 @@ class TrainedRun:
         folder: the run folder.
         info: the contents of `run.json` (configuration, sizes, history, ...).
         scenario: the scenario the model was trained on.
-        model: the `StructuredVAE` of the best validation epoch; `model.sample_posterior`
-            and `model.sample_prior` give samples in the scenario's units.
+        model: the `StructuredVAE` of the best validation epoch (a `MultiModalVAE` for a
+            run with the image modality); `model.sample_posterior` and
+            `model.sample_prior` give samples in the scenario's units.
         model_config, train_config: the run's configuration.
     """
 
@@ -76,6 +77,10 @@ def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
     if "model" not in info:
         raise RunError(f"{folder}: no model yet (training has not finished an epoch)")
     like = model_template(scenario, model_config, int(info["sizes"]["obs_dim"]))
+    if "multimodal" in info:  # the fused encoder over the trajectory model
+        from ._train_multimodal import multimodal_template
+
+        like = multimodal_template(like, info["multimodal"])
     entry = info["model"]
     if epoch is not None:
         done = {h["epoch"]: h for h in info["history"]}

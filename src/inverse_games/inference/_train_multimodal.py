@@ -1,0 +1,173 @@
+"""Adding the image modality to a trained run (`train --modalities image,trajectory`).
+
+The run must have been trained by episodes (`[train] method = "episodes"`): its
+`episodes.npz` holds every training episode's goal estimated from its closed-loop replay,
+which are the targets of the fused encoder (`MultiModalVAE`, `fit_multimodal`). The
+prior and decoder stay the trajectory model's. A tenth of the fitted training episodes is
+held out for early stopping; the validation episodes of the dataset, and the true goals,
+are not used.
+
+The run folder then holds `model-multimodal.eqx`, and `run.json` a `"multimodal"` entry
+(the backbone, sizes, losses, and the trajectory model it extends); `load_run` returns
+the `MultiModalVAE`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..data import Dataset
+from ._checkpoint import RunError, read_run, write_leaves, write_run
+from ._multimodal import FUSIONS, MultiModalVAE, fit_multimodal
+
+MULTIMODAL_FILE = "model-multimodal.eqx"
+
+
+class FusionConfig(eqx.Module):
+    """Settings of the fused encoder and its fit: hidden `widths` of each tower and of
+    the fusion network (the paper's encoder width, 512), the towers' output size
+    `tower`, Adam `steps`, `batch_size`, `learning_rate`, the fraction of fitted training
+    episodes held out for early stopping, and the `seed`."""
+
+    fusion: str = eqx.field(default="product", static=True)
+    widths: tuple[int, ...] = eqx.field(default=(512,), static=True)
+    tower: int = eqx.field(default=256, static=True)
+    steps: int = eqx.field(default=6000, static=True)
+    batch_size: int = eqx.field(default=256, static=True)
+    learning_rate: float = eqx.field(default=1e-3, static=True)
+    held_out: float = eqx.field(default=0.1, static=True)
+    seed: int = eqx.field(default=0, static=True)
+
+    def __check_init__(self):
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"FusionConfig: fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if not (self.widths and all(isinstance(w, int) and w >= 1 for w in self.widths)):
+            raise ValueError(f"FusionConfig: widths must be positive integers, got {self.widths}")
+        for name in ("tower", "steps", "batch_size"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"FusionConfig: {name} must be an integer >= 1, got {value!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"FusionConfig: learning_rate must be > 0, got {self.learning_rate}")
+        if not 0 < self.held_out < 1:
+            raise ValueError(f"FusionConfig: held_out must lie in (0, 1), got {self.held_out}")
+
+    def to_dict(self) -> dict:
+        return {
+            "fusion": self.fusion, "widths": list(self.widths), "tower": self.tower,
+            "steps": self.steps,
+            "batch_size": self.batch_size, "learning_rate": self.learning_rate,
+            "held_out": self.held_out, "seed": self.seed,
+        }  # fmt: skip
+
+
+def latent_targets(model, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`(c, z)` of goals `(N, d)` under a box-map model: `z` the inverse box map, `c` the
+    prior component of highest weighted density at `z`."""
+    lo, hi = np.asarray(model.lower), np.asarray(model.upper)
+    z = 2.0 * (np.asarray(goals) - lo) / (hi - lo) - 1.0
+    means, stds = (np.asarray(a) for a in model.prior_gaussians)
+    log_w = np.asarray(model.prior_log_weights)
+    logp = log_w - np.sum(0.5 * ((z[:, None] - means) / stds) ** 2 + np.log(stds), axis=-1)
+    return np.argmax(logp, axis=1), z
+
+
+def train_multimodal(
+    dataset: Dataset,
+    run_folder: str | Path,
+    *,
+    backbone: str,
+    config: FusionConfig | None = None,
+    progress: bool = True,
+) -> dict:
+    """Fit the fused encoder of the run in `run_folder` on `dataset`'s training windows
+    and their frames' cached `backbone` features (`add_features`); returns `run.json`'s
+    new `"multimodal"` entry (module docstring)."""
+    from ._run import load_run
+    from ._train_episodes import EPISODES_FILE
+
+    config = FusionConfig() if config is None else config
+    folder = Path(run_folder)
+    run = load_run(folder)
+    info = read_run(folder)
+    if "multimodal" in info:
+        base = run.model.base
+        trajectory_entry = info["multimodal"]["trajectory_model"]
+    else:
+        base, trajectory_entry = run.model, info["model"]
+    path = folder / EPISODES_FILE
+    if run.train_config.method != "episodes" or not path.is_file():
+        raise RunError(
+            f"{folder}: the image modality is added to a run trained by episodes ([train] "
+            "method = 'episodes'), whose episodes.npz holds the training episodes' goals"
+        )
+    with np.load(path, allow_pickle=False) as f:
+        episodes, estimates, fitted = f["episodes"], f["estimates"], f["fitted"]
+    windows = dataset.windows("train")
+    features = dataset.window_features(backbone, "train")
+    goal_of = {int(e): g for e, g, ok in zip(episodes, estimates, fitted, strict=True) if ok}
+    keep = np.array([int(e) in goal_of for e in windows["window_episode"]])
+    if not keep.any():
+        raise RunError(f"{folder}: no training window belongs to a fitted episode")
+    ep = windows["window_episode"][keep]
+    goals = np.stack([goal_of[int(e)] for e in ep])
+    c, z = latent_targets(base, goals)
+    rng = np.random.default_rng(config.seed)
+    ids = np.array(sorted(goal_of))
+    held = set(rng.choice(ids, max(1, round(config.held_out * len(ids))), replace=False).tolist())
+    val = np.array([int(e) in held for e in ep])
+    y, f = windows["observations"][keep], features[keep]
+    key = jax.random.PRNGKey(config.seed)
+    model = MultiModalVAE(
+        base, f[~val].mean(0), f[~val].std(0) + 1e-3, fusion=config.fusion,
+        widths=config.widths, tower=config.tower, key=jax.random.fold_in(key, 0),
+    )  # fmt: skip
+    if progress:
+        from tqdm.auto import tqdm
+
+        tqdm.write(
+            f"fusion: {int((~val).sum())} windows of {len(ids) - len(held)} episodes, "
+            f"{int(val.sum())} of {len(held)} held out; features {f.shape[1]}-D ({backbone})"
+        )
+    t0 = time.perf_counter()
+    model, losses, val_losses = fit_multimodal(
+        model, y[~val], f[~val], c[~val], z[~val], key=jax.random.fold_in(key, 1),
+        steps=config.steps, batch_size=config.batch_size, learning_rate=config.learning_rate,
+        validation=(y[val], f[val], c[val], z[val]),
+    )  # fmt: skip
+    entry = {
+        "backbone": backbone,
+        "feature_dim": int(f.shape[1]),
+        "config": config.to_dict(),
+        "train_windows": int((~val).sum()),
+        "held_out_windows": int(val.sum()),
+        "train_loss": float(np.mean(losses[-max(len(losses) // 20, 1) :])),
+        "val_losses": [float(v) for v in val_losses],
+        "best_step": int(np.argmin(val_losses)) * 250,
+        "wall_s": time.perf_counter() - t0,
+        "trajectory_model": trajectory_entry,
+    }
+    info["multimodal"] = entry
+    digest = write_leaves(folder / MULTIMODAL_FILE, model)
+    epoch = int(trajectory_entry.get("epoch", 1))
+    info["model"] = {"file": MULTIMODAL_FILE, "sha256": digest, "epoch": epoch}
+    write_run(folder, info)
+    return entry
+
+
+def multimodal_template(base, entry: dict) -> MultiModalVAE:
+    """A `MultiModalVAE` of a run's architecture (values to be overwritten by a load)."""
+    config = entry["config"]
+    dim = int(entry["feature_dim"])
+    dtype = base.obs_mean.dtype
+    return MultiModalVAE(
+        base, jnp.zeros((dim,), dtype), jnp.ones((dim,), dtype),
+        fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
+        tower=int(config["tower"]), key=jax.random.PRNGKey(0),
+    )  # fmt: skip
