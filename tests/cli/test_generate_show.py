@@ -111,6 +111,11 @@ def _error_line(capsys) -> str:
         (["--chunk", "0"], "--chunk must be >= 1, got 0"),
         (["--workers", "0"], "--workers must be >= 1, got 0"),
         (["--noise", "-1"], "--noise must be >= 0, got -1.0"),
+        (["--frames", "--frame-size", "8"], "--frame-size must lie in 16..1024 pixels, got 8"),
+        (
+            ["--scenario", "highway", "--cue", "colour"],
+            "--cue is an option of the intersection, not of 'highway'",
+        ),
     ],
 )
 def test_generate_bad_numbers_name_the_argument(tmp_path, capsys, args, message):

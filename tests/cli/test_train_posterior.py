@@ -83,6 +83,13 @@ def test_train_errors_are_one_line(toy_dataset, tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert "unknown key 'epoch'; did you mean 'epochs'?" in err and "Traceback" not in err
+    for modalities, words in [
+        ("image", "'trajectory' or 'image,trajectory', got 'image'"),
+        ("trajectory,lidar", "(unknown: lidar)"),
+    ]:
+        argv = ["--data", str(toy_dataset), "--out", str(tmp_path / "r"), "--modalities"]
+        assert main(["train", *argv, modalities]) == 2
+        assert words in capsys.readouterr().err
     code = main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "r")])
     assert code == 2 and "no such dataset folder" in capsys.readouterr().err
     code = main(["posterior", "--run", str(tmp_path / "none"), "--data", str(toy_dataset)])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 
@@ -19,6 +20,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--epochs", type=int, default=None, help="epochs in all (overrides the config)"
+    )
+    parser.add_argument(
+        "--modalities",
+        default="trajectory",
+        help="what the belief reads: 'trajectory' (default), or 'image,trajectory' to add "
+        "the camera frames (a dataset made with generate --frames; their features are "
+        "computed and cached first), on a run trained by episodes",
+    )
+    parser.add_argument(
+        "--backbone",
+        default="efficientnet-lite0",
+        help="visual features with --modalities image,...: efficientnet-lite0 (default, the "
+        "frames as they are) or efficientnet-lite0@224 (resized to 224 px first)",
+    )
+    parser.add_argument(
+        "--fusion",
+        choices=("product", "joint"),
+        default="product",
+        help="how the frame enters the posterior: 'product' (default) of the trajectory "
+        "posterior and a classifier of the intent from the frame, or 'joint', one network "
+        "over both (see inverse_games.inference.MultiModalVAE)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -45,9 +67,53 @@ def plot_prior(run, path: Path) -> None:
     plot_learned_prior(scenario, learned, true, path)
 
 
+def _modalities(text: str) -> set[str]:
+    names = {m.strip() for m in text.split(",") if m.strip()}
+    unknown = names - {"trajectory", "image"}
+    if unknown or "trajectory" not in names:
+        raise ValueError(
+            f"--modalities: 'trajectory' or 'image,trajectory', got {text!r}"
+            + (f" (unknown: {', '.join(sorted(unknown))})" if unknown else "")
+        )
+    return names
+
+
+def _backbone(name: str):
+    from ..perception import efficientnet_lite0
+
+    if name == "efficientnet-lite0":
+        return efficientnet_lite0()
+    if name.startswith("efficientnet-lite0@") and name.split("@")[1].isdigit():
+        return efficientnet_lite0(resize=int(name.split("@")[1]))
+    raise ValueError(f"--backbone: efficientnet-lite0 or efficientnet-lite0@SIZE, got {name!r}")
+
+
+def _image_stage(args, out: Path) -> None:
+    """Cache the frames' features (once) and fit the image path of the run's belief."""
+    from ..data import add_features, load_dataset
+    from ..inference import FusionConfig, train_multimodal
+
+    data = load_dataset(args.data)
+    if not data.manifest.get("frames"):
+        raise ValueError(
+            f"--modalities image: {args.data} has no frames; add them with the same "
+            "`inverse-games generate ... --frames` command"
+        )
+    key = add_features(args.data, _backbone(args.backbone), progress=not args.quiet)
+    entry = train_multimodal(
+        load_dataset(args.data), out, backbone=key, config=FusionConfig(fusion=args.fusion),
+        progress=not args.quiet,
+    )  # fmt: skip
+    print(
+        f"{out}: image path ({args.fusion}) fitted on {entry['train_windows']} windows with "
+        f"{key} features, {entry['wall_s'] / 60:.1f} min"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    modalities = _modalities(args.modalities)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
@@ -59,7 +125,13 @@ def run(args: argparse.Namespace) -> int:
     model_config = train_config = None
     if args.config is not None:
         model_config, train_config = load_config(args.config)
+    if "image" in modalities and train_config is not None and train_config.method != "episodes":
+        raise ValueError("--modalities image needs [train] method = 'episodes' (the default)")
     resumed = (out / "run.json").is_file()
+    if "image" in modalities and resumed and "model" in json.loads((out / "run.json").read_text()):
+        # The trajectory model is there: only the image path is (re)fitted.
+        _image_stage(args, out)
+        return 0
     if resumed:
         print(f"resuming the run in {out}")
     info = train(
@@ -81,7 +153,15 @@ def run(args: argparse.Namespace) -> int:
             f"simulated windows (held-out -log q {last['val_loss']:.3f}), "
             f"{info['wall_s'] / 60:.1f} min of training; prior.png"
         )
+        if "image" in modalities:
+            _image_stage(args, out)
         return 0
+    if "image" in modalities:
+        raise ValueError("--modalities image needs a run trained by episodes ([train] method)")
+    return _report_elbo(out, run, info, last)
+
+
+def _report_elbo(out, run, info, last) -> int:
     print(
         f"{out}: {last['epoch']} epochs, validation -ELBO {last['val_loss']:.3f} (best at "
         f"epoch {run.best_epoch}), failed solves {100 * last['train_failed_fraction']:.2f}% "
