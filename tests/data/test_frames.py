@@ -36,7 +36,7 @@ from inverse_games.rendering import (  # noqa: E402
     IntersectionRenderer,
     VehicleLook,
 )
-from inverse_games.scenarios import Highway  # noqa: E402
+from inverse_games.scenarios import Highway, Intersection  # noqa: E402
 
 SMALL = FrameConfig(size=32, nuisance=NO_NUISANCE)
 
@@ -130,3 +130,22 @@ def test_bad_frames_and_settings_are_named(dataset, tmp_path):
     with pytest.raises(ValueError, match="size must be an integer in 16..1024"):
         FrameConfig(size=8)
     assert math.isfinite(SMALL.to_dict()["nuisance"]["tint"])
+
+
+def test_the_scenario_cue_sets_the_looks(tmp_path):
+    """Under the colour cue the stored look classes follow the episodes' intents (left,
+    straight, left here) and the opponents are blue, red, blue; under the type cue no
+    left-turning opponent is a truck."""
+    colour = add_frames(
+        make_dataset(tmp_path / "c", scenario=Intersection(cue="colour")), SMALL, progress=False
+    )
+    looks = load_dataset(colour).episode_frames()
+    assert looks["look_class"].tolist() == [0, 1, 0]
+    r, b = looks["opponent_colour"][:, 0].astype(int), looks["opponent_colour"][:, 2].astype(int)
+    assert list(b > r) == [True, False, True]
+    kind = add_frames(
+        make_dataset(tmp_path / "t", scenario=Intersection(cue="type")), SMALL, progress=False
+    )
+    looks = load_dataset(kind).episode_frames()
+    assert looks["opponent_kind"][[0, 2]].tolist() == [0, 0]
+    assert load_dataset(kind).manifest["frames"]["cue"] == "type"

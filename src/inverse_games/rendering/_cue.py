@@ -20,6 +20,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..scenarios import CUE_WEIGHTS
 from ._look import VehicleLook
 
 Cue = Literal["none", "colour", "type"]
@@ -38,11 +39,7 @@ SHADE = 20
 TRUCK_GIVEN_STRAIGHT = 1 / 3
 
 # Intent weights (left turn, straight) the scenario's goal prior takes under each cue.
-INTENT_WEIGHTS: dict[str, tuple[float, float]] = {
-    "none": (0.5, 0.5),
-    "colour": (0.5, 0.5),
-    "type": (0.4, 0.6),
-}
+INTENT_WEIGHTS = CUE_WEIGHTS
 
 
 def check_cue(cue: str) -> None:

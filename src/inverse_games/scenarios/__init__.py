@@ -2,7 +2,7 @@
 
 from ._base import AbstractScenario, flat_params
 from ._highway import Highway
-from ._intersection import Intersection, road_polygon
+from ._intersection import CUE_WEIGHTS, Intersection, road_polygon
 from ._prior import GoalMixture
 
 SCENARIOS: dict[str, type[AbstractScenario]] = {"intersection": Intersection, "highway": Highway}
@@ -26,6 +26,7 @@ def register_scenario(cls: type[AbstractScenario]) -> type[AbstractScenario]:
 
 
 __all__ = [
+    "CUE_WEIGHTS",
     "SCENARIOS",
     "AbstractScenario",
     "GoalMixture",

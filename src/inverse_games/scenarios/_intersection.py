@@ -65,6 +65,15 @@ from ..games import Bicycle, Player, Trajectory, TrajectoryGame, smooth_max
 from ._base import AbstractScenario
 from ._prior import GoalMixture
 
+# Intent weights (left turn, straight) of the opponent under each visual cue
+# (`inverse_games.rendering`): under "type" a fifth of the opponents are trucks, which
+# never turn left, and the cars turn left or go straight 50/50.
+CUE_WEIGHTS: dict[str, tuple[float, float]] = {
+    "none": (0.5, 0.5),
+    "colour": (0.5, 0.5),
+    "type": (0.4, 0.6),
+}
+
 
 class Intersection(AbstractScenario):
     """Parameters of the intersection scenario (one documented place).
@@ -87,6 +96,10 @@ class Intersection(AbstractScenario):
     observations carry by default (`generate_dataset`; length units for positions,
     radians for the heading): 0.01, about 12 cm and 0.6 degrees at the scale of a
     3.5 m lane (0.3 here). The paper's data are noise-free (`generate --noise 0`).
+    Visual cue (`cue`, static): what a camera frame of the opponent says of its intent
+    (`inverse_games.rendering.sample_looks`): `"none"` (default), `"colour"` (blue turns
+    left, red goes straight) or `"type"` (trucks never turn left; intent weights 0.4/0.6,
+    `CUE_WEIGHTS`, which the goal prior takes).
     """
 
     lane_length: float = 2.0
@@ -107,9 +120,14 @@ class Intersection(AbstractScenario):
     collision: Literal["soft", "hard"] = eqx.field(default="soft", static=True)
     restart_min_distance: float = 0.5
     sensor_noise: float = 0.01
+    cue: Literal["none", "colour", "type"] = eqx.field(default="none", static=True)
     name: ClassVar[str] = "intersection"
 
     def __check_init__(self):
+        if self.cue not in CUE_WEIGHTS:
+            raise ValueError(
+                f"Intersection: cue must be one of {tuple(CUE_WEIGHTS)}, got {self.cue!r}"
+            )
         if self.collision not in ("soft", "hard"):
             raise ValueError(
                 "Intersection: collision must be 'soft' (the paper's penalty) or 'hard' "
@@ -151,7 +169,7 @@ class Intersection(AbstractScenario):
     def goal_prior(self) -> GoalMixture:
         lw, r = self.lane_width, self.vehicle_radius
         return GoalMixture(
-            weights=(0.5, 0.5),
+            weights=CUE_WEIGHTS[self.cue],
             means=((0.75 * lw, -0.25 * lw), (-0.25 * lw, -0.75 * lw)),
             stds=((lw / 32, (lw / 2 - 2 * r) / 6), ((lw / 2 - 2 * r) / 6, lw / 32)),
             names=("left turn", "straight"),
