@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._io import atomic_path
-from ._format import DatasetError, read_manifest, sha256, write_manifest
+from ._format import DatasetError, read_manifest, sha256, whole_files, write_manifest
 from ._frames import load_frames
 
 REPAIR_FEATURES = "run the same add_features call (or `inverse-games features`) again to repair it"
@@ -90,11 +90,7 @@ def add_features(folder: str | Path, backbone, *, batch: int = 64, progress: boo
             f"{info['frames']}; the backbone gives {backbone.dim} from frames {source}. Use "
             "another backbone name, or remove its files and the manifest entry"
         )
-    info["files"] = {
-        s: e
-        for s, e in info["files"].items()
-        if (folder / e["file"]).is_file() and sha256(folder / e["file"]) == e["sha256"]
-    }
+    info["files"] = whole_files(folder, info["files"])
     store[key] = info
     write_manifest(folder, manifest)
     shards = sorted(manifest["shards"], key=lambda s: s["episodes"][0])

@@ -58,6 +58,16 @@ def sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def whole_files(folder: Path, files: dict[str, dict]) -> dict[str, dict]:
+    """The entries `{name: {"file", "sha256", ...}}` whose file exists with its checksum
+    (a side file of a shard, such as its frames, that a resumed run keeps)."""
+    return {
+        name: e
+        for name, e in files.items()
+        if (folder / e["file"]).is_file() and sha256(folder / e["file"]) == e["sha256"]
+    }
+
+
 def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> str:
     """Write one shard atomically; return its SHA-256."""
     missing = [k for k in EPISODE_ARRAYS + WINDOW_ARRAYS if k not in arrays]

@@ -27,7 +27,7 @@ import numpy as np
 
 from .._io import atomic_path
 from ..rendering import CUES, Camera, IntersectionRenderer, NuisanceRange, sample_looks
-from ._format import DatasetError, load_shard, read_manifest, sha256, write_manifest
+from ._format import DatasetError, load_shard, read_manifest, sha256, whole_files, write_manifest
 
 FRAME_ARRAYS = ("frames", "episode", "look_class", "opponent_kind", "opponent_colour", "ego_colour")
 REPAIR_FRAMES = "run the same `inverse-games generate ... --frames` command again to repair it"
@@ -184,11 +184,7 @@ def add_frames(
             f"{folder}: has frames made with other settings ({old}); use another folder or "
             "remove its frames-*.npz files and the manifest's 'frames' entry"
         )
-    info["files"] = {
-        shard: e
-        for shard, e in info["files"].items()
-        if (folder / e["file"]).is_file() and sha256(folder / e["file"]) == e["sha256"]
-    }
+    info["files"] = whole_files(folder, info["files"])
     shards = sorted(manifest["shards"], key=lambda s: s["episodes"][0])
     todo = [s for s in shards if s["file"] not in info["files"]]
     manifest["frames"] = info
