@@ -418,13 +418,16 @@ def test_planner_names_and_b_pine_variants():
         "branching_time": "divergence",
         "hedge_memory": 0.9,
         "representative": "mean",
+        "camera": False,
     }
     # Options apply left to right over the study's settings.
     assert bpine_settings(config, ("paper", "medoid")) == {
         "branching_time": "horizon",
         "hedge_memory": 0.0,
         "representative": "medoid",
+        "camera": False,
     }
+    assert bpine_settings(config, ("camera",))["camera"] is True
     for name, words in [
         ("B-PinE+fast", "unknown option"),
         ("B-MAP+medoid", "only B-PinE takes"),
@@ -432,6 +435,13 @@ def test_planner_names_and_b_pine_variants():
     ]:
         with pytest.raises(ConfigError, match=words):
             parse_planner(name)
+    from inverse_games.evaluation._planners import make_planner
+    from inverse_games.scenarios import Intersection
+
+    with pytest.raises(ConfigError, match=r"'B-PinE\+camera' needs a run with the image"):
+        make_planner("B-PinE+camera", Intersection(), object(), StudyConfig())
+    with pytest.raises(ConfigError, match="the exact belief reads no frames"):
+        make_planner("B-PinE-exact+camera", Intersection(), object(), StudyConfig())
     with pytest.raises(ConfigError, match="trial_ids names 2 trials"):
         StudyConfig(trials=3, trial_ids=(4, 7))
     with pytest.raises(ConfigError, match="repeated trials"):

@@ -464,3 +464,38 @@ def test_hedge_memory_lets_a_shrinking_hypothesis_fade_geometrically():
     np.testing.assert_array_equal(hyps[:, T + 2 :, 0], ref_h[:, T + 2 :, 0])
     with pytest.raises(ValueError, match="hedge_memory must be in"):
         BPinE(TOY, blobs(), hedge_memory=1.0)
+
+
+# ---- a camera in the loop ---------------------------------------------------------------------
+class SeesGoal(eqx.Module):
+    """A stub camera for the toy: every step's "features" are the episode's true goal and
+    the present opponent position, so the belief can be checked to have read them."""
+
+    def init(self, scenario, initial_states, true_params, *, key):
+        return {"goal": np.asarray(true_params)[:, 1]}
+
+    def features(self, looks, states, t):
+        return jnp.stack([jnp.asarray(looks["goal"]), jnp.asarray(states)[:, 2]], axis=1)
+
+
+class ReadsFrames(Blobs):
+    """Blobs whose posterior sits at the frame's goal, with or without a window."""
+
+    def sample_posterior(self, observation, n, *, key, features=None):
+        assert features is not None and features.shape == (2,)
+        return features[0] + self.std * jax.random.normal(key, (n, 1), features.dtype)
+
+
+def test_bpine_with_a_camera_believes_the_frame_from_the_first_step():
+    """With a perception the belief reads the frame at every step, before the first
+    window too (where it would otherwise plan on the prior)."""
+    base = blobs()
+    model = ReadsFrames(**{f: getattr(base, f) for f in base.__dataclass_fields__})
+    planner = BPinE(TOY, model, SETTINGS, perception=SeesGoal())
+    batch = simulate(
+        TOY, TOY_X0, TOY_PARAMS, steps=STEPS, planner=planner, key=jax.random.PRNGKey(0)
+    )
+    hyps = np.asarray(batch.beliefs.hypotheses)  # (E, S, K, 1)
+    weights = np.asarray(batch.beliefs.weights)
+    believed = np.sum(hyps[..., 0] * weights, axis=-1)  # the weighted mean, per step
+    np.testing.assert_allclose(believed, np.repeat(TRUE_GOALS[:, None], STEPS, 1), atol=0.02)

@@ -78,16 +78,6 @@ def _modalities(text: str) -> set[str]:
     return names
 
 
-def _backbone(name: str):
-    from ..perception import efficientnet_lite0
-
-    if name == "efficientnet-lite0":
-        return efficientnet_lite0()
-    if name.startswith("efficientnet-lite0@") and name.split("@")[1].isdigit():
-        return efficientnet_lite0(resize=int(name.split("@")[1]))
-    raise ValueError(f"--backbone: efficientnet-lite0 or efficientnet-lite0@SIZE, got {name!r}")
-
-
 def _image_stage(args, out: Path) -> None:
     """Cache the frames' features (once) and fit the image path of the run's belief."""
     from ..data import add_features, load_dataset
@@ -99,7 +89,13 @@ def _image_stage(args, out: Path) -> None:
             f"--modalities image: {args.data} has no frames; add them with the same "
             "`inverse-games generate ... --frames` command"
         )
-    key = add_features(args.data, _backbone(args.backbone), progress=not args.quiet)
+    from ..perception import backbone
+
+    try:
+        network = backbone(args.backbone)
+    except ValueError as err:
+        raise ValueError(f"--backbone: {err}") from None
+    key = add_features(args.data, network, progress=not args.quiet)
     entry = train_multimodal(
         load_dataset(args.data), out, backbone=key, config=FusionConfig(fusion=args.fusion),
         progress=not args.quiet,

@@ -7,7 +7,9 @@ options, each after a `+`:
 - `+paper`: the paper's planner (full-horizon branching, cluster means, no hedge memory);
 - `+divergence` / `+horizon`: branching when the predicted plans part / at the horizon;
 - `+hedge`: `hedge_memory = 0.9` (a hedge fades instead of vanishing);
-- `+medoid` / `+mean`: cluster medoids / means as the hypotheses' goals.
+- `+medoid` / `+mean`: cluster medoids / means as the hypotheses' goals;
+- `+camera`: B-PinE with the ego's camera (`CameraPerception`): every step's frame and
+  its features go to the belief with the window (a run with the image modality).
 
 Options apply left to right over the study's B-PinE settings (`StudyConfig`), so
 `"B-PinE+paper+medoid"` is the paper's planner with medoids. Names are plain text in
@@ -38,6 +40,7 @@ OPTIONS = {
     "hedge": {"hedge_memory": 0.9},
     "medoid": {"representative": "medoid"},
     "mean": {"representative": "mean"},
+    "camera": {"camera": True},
 }
 
 
@@ -65,6 +68,7 @@ def bpine_settings(config, options: tuple[str, ...]) -> dict:
         "branching_time": config.branching,
         "hedge_memory": float(config.hedge_memory),
         "representative": config.representative,
+        "camera": False,
     }
     for option in options:
         out.update(OPTIONS[option])
@@ -83,8 +87,17 @@ def make_planner(name: str, scenario: AbstractScenario, model, config) -> Abstra
             hypotheses=config.hypotheses,
             representative=kw.pop("representative"),
         )
+        camera = kw.pop("camera")
         if base == "B-PinE":
-            return BPinE(scenario, model, settings, **kw)
+            return BPinE(
+                scenario,
+                model,
+                settings,
+                **kw,
+                perception=_camera(scenario, model, name) if camera else None,
+            )
+        if camera:
+            raise ConfigError(f"[study] planners: {name!r}: the exact belief reads no frames")
         grid = GridBelief.from_mixture(scenario.hidden_prior, size=config.exact_grid)
         return ExactBPinE(scenario, None, settings, **kw, grid=grid, noise=config.exact_noise)
     build = {
@@ -95,6 +108,19 @@ def make_planner(name: str, scenario: AbstractScenario, model, config) -> Abstra
         "St-BP": lambda: StaticPrior(scenario, model),
     }
     return build[base]()
+
+
+def _camera(scenario, model, name):
+    from ..perception import backbone
+    from ..planning import CameraPerception
+
+    network = getattr(model, "backbone", None)
+    if network is None or not hasattr(model, "feature_dim"):
+        raise ConfigError(
+            f"[study] planners: {name!r} needs a run with the image modality "
+            "(`inverse-games train --modalities image,trajectory`)"
+        )
+    return CameraPerception(scenario, backbone(network))
 
 
 def make_planners(scenario: AbstractScenario, model, config) -> dict[str, AbstractPlanner | None]:

@@ -92,6 +92,7 @@ class MultiModalVAE(eqx.Module):
 
     base: StructuredVAE
     encoder: FusedEncoder | CueExpert
+    backbone: str = eqx.field(static=True)
 
     def __init__(
         self,
@@ -102,12 +103,15 @@ class MultiModalVAE(eqx.Module):
         fusion: str = "product",
         widths: tuple[int, ...] = (512,),
         tower: int = 256,
+        backbone: str = "unknown",
         key: PRNGKeyArray,
     ):
         """`base`: the trajectory model (its prior, decoder and, for `"product"`, its
         encoder are kept); the features' normaliser `(F,)`; `fusion` (module docstring);
         `widths` the hidden widths of the expert, or of each tower and the fusion network,
-        and `tower` the towers' output size (`"joint"`)."""
+        and `tower` the towers' output size (`"joint"`); `backbone` the name of the
+        features' backbone (`inverse_games.perception.backbone`), for the planners'
+        camera."""
         if fusion not in FUSIONS:
             raise ValueError(f"MultiModalVAE: fusion must be one of {FUSIONS}, got {fusion!r}")
         feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
@@ -121,6 +125,7 @@ class MultiModalVAE(eqx.Module):
         dtype = base.obs_mean.dtype
         mean, std = feature_mean.astype(dtype), feature_std.astype(dtype)
         self.base = base
+        self.backbone = backbone
         if fusion == "product":
             self.encoder = CueExpert(MLP(mean.shape[0], n_c, widths, key=k_f), mean, std)
             return
@@ -147,7 +152,7 @@ class MultiModalVAE(eqx.Module):
 
     def __getattr__(self, name):
         # Everything the trajectory model knows (prior, decoder, box, noise) is `base`'s.
-        if name in ("base", "encoder"):
+        if name in ("base", "encoder", "backbone"):
             raise AttributeError(name)
         return getattr(self.base, name)
 

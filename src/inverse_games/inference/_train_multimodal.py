@@ -126,7 +126,8 @@ def train_multimodal(
     key = jax.random.PRNGKey(config.seed)
     model = MultiModalVAE(
         base, f[~val].mean(0), f[~val].std(0) + 1e-3, fusion=config.fusion,
-        widths=config.widths, tower=config.tower, key=jax.random.fold_in(key, 0),
+        widths=config.widths, tower=config.tower, backbone=backbone,
+        key=jax.random.fold_in(key, 0),
     )  # fmt: skip
     if progress:
         from tqdm.auto import tqdm
@@ -169,5 +170,5 @@ def multimodal_template(base, entry: dict) -> MultiModalVAE:
     return MultiModalVAE(
         base, jnp.zeros((dim,), dtype), jnp.ones((dim,), dtype),
         fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
-        tower=int(config["tower"]), key=jax.random.PRNGKey(0),
+        tower=int(config["tower"]), backbone=str(entry["backbone"]), key=jax.random.PRNGKey(0),
     )  # fmt: skip

@@ -11,13 +11,14 @@ a dataset's frames.
 """
 
 from ._backbone import AbstractBackbone
-from ._efficientnet import EfficientNetLite0, efficientnet_lite0, weights_path
+from ._efficientnet import EfficientNetLite0, backbone, efficientnet_lite0, weights_path
 from ._torch_file import WeightsError, read_state_dict
 
 __all__ = [
     "AbstractBackbone",
     "EfficientNetLite0",
     "WeightsError",
+    "backbone",
     "efficientnet_lite0",
     "read_state_dict",
     "weights_path",

@@ -165,3 +165,17 @@ def efficientnet_lite0(path: str | None = None, *, resize: int | None = None) ->
     except KeyError as err:
         raise WeightsError(f"weights file lacks {err} (not EfficientNet-Lite0 weights?)") from None
     return EfficientNetLite0(stem=stem, blocks=tuple(blocks), head=head, resize=resize)
+
+
+def backbone(name: str) -> EfficientNetLite0:
+    """A built-in backbone by its `name` (the key its features are cached under):
+    `efficientnet-lite0`, or `efficientnet-lite0@SIZE` (frames resized to SIZE first)."""
+    if name == "efficientnet-lite0":
+        return efficientnet_lite0()
+    head, _, size = name.partition("@")
+    if head == "efficientnet-lite0" and size.isdigit() and int(size) >= 16:
+        return efficientnet_lite0(resize=int(size))
+    raise ValueError(
+        f"unknown backbone {name!r}: efficientnet-lite0 or efficientnet-lite0@SIZE (a "
+        "backbone of your own is an AbstractBackbone you build yourself)"
+    )

@@ -16,10 +16,13 @@ from ._belief import BeliefCarry, BeliefModel, BeliefSettings, BPinE
 from ._exact import ExactBPinE, ExactCarry, GridBelief
 from ._kmeans import Clusters, kmeans, medoids
 from ._mle import MaximumLikelihood, MLECarry, MLEConfig, window_loss
+from ._perception import AbstractPerception, CameraPerception
 from ._point import BMAP, StaticPrior
 from ._solver import PLAN_SOLVER
 
 __all__ = [
+    "AbstractPerception",
+    "CameraPerception",
     "BMAP",
     "BPinE",
     "BeliefCarry",

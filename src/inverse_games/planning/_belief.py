@@ -39,6 +39,7 @@ from ..scenarios import AbstractScenario, flat_params
 from ..simulation import AbstractPlanner, Belief, Plan
 from ..solver import SemismoothNewton
 from ._kmeans import kmeans, medoids
+from ._perception import AbstractPerception
 from ._solver import PLAN_SOLVER
 
 
@@ -108,17 +109,38 @@ def _observation(scenario, history, dtype):
 
 
 @eqx.filter_jit
-def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys):
+def _cluster(model, settings: BeliefSettings, scenario, history, previous, keys, features=None):
     """Posterior (or, before the first window, prior) samples of every episode clustered
     into `K` hypotheses `(E, K, d)` with weights `(E, K)`, aligned with `previous`
     hypotheses (the permutation closest to them) so that warm starts stay with their
-    branch."""
+    branch. With `features` `(E, F)` (a camera, `_perception.py`), the samples are the
+    posterior given the window and the frame, and before the first window given the
+    frame alone."""
     if settings.sampling_dtype == "float32":
         model = jax.tree_util.tree_map(
             lambda a: a.astype(jnp.float32) if eqx.is_inexact_array(a) else a, model
         )
     sample_dtype = model_dtype(model)
     obs, has = _observation(scenario, history, sample_dtype)
+
+    if features is not None:
+        features = features.astype(sample_dtype)
+
+        def posterior(y, f, key):
+            k = jax.random.split(key)[0]
+            return model.sample_posterior(y, settings.samples, key=k, features=f)
+
+        def prior(y, f, key):
+            del y
+            k = jax.random.split(key)[1]
+            return model.sample_posterior(None, settings.samples, key=k, features=f)
+
+        return cluster(
+            settings,
+            jax.lax.cond(has, jax.vmap(posterior), jax.vmap(prior), obs, features, keys),
+            previous,
+            keys,
+        )
 
     def posterior(y, key):
         return model.sample_posterior(y, settings.samples, key=jax.random.split(key)[0])
@@ -191,6 +213,7 @@ class BeliefCarry(eqx.Module):
     weights: Float[Array, "E K"]
     branching: Int[Array, " E"]
     keys: Array
+    looks: PyTree = None
 
 
 def _initial_hypotheses(scenario, n_ep, k, dtype):
@@ -231,6 +254,9 @@ class BPinE(AbstractPlanner):
             cluster empties at once it accelerates just as the opponent goes, which is
             worse than never hedging. 0 (default, the paper's planner) uses the shares
             as they are.
+        perception: the ego's camera (`_perception.CameraPerception`): its features of
+            every step's frame go to the belief model with the window (a model that
+            reads them, `MultiModalVAE`); `None` (default), trajectories only.
     """
 
     scenario: AbstractScenario
@@ -243,6 +269,7 @@ class BPinE(AbstractPlanner):
     prune_weight: float = 0.02
     min_weight: float = 0.01
     hedge_memory: float = 0.0
+    perception: AbstractPerception | None = None
 
     def __check_init__(self):
         T = self.scenario.horizon
@@ -287,7 +314,6 @@ class BPinE(AbstractPlanner):
         )
 
     def init(self, scenario, initial_states, true_params, *, key):
-        del scenario
         n_ep, dtype = initial_states.shape[0], initial_states.dtype
         known = flat_params(true_params)
         hyps = _initial_hypotheses(self.scenario, n_ep, self.settings.hypotheses, dtype)
@@ -301,6 +327,9 @@ class BPinE(AbstractPlanner):
             weights=jnp.zeros(hyps.shape[:2], dtype),
             branching=jnp.full((n_ep,), self._tb0(), jnp.int32),
             keys=key,  # one key per episode (the simulator's `planner_keys`)
+            looks=None
+            if self.perception is None
+            else self.perception.init(scenario, initial_states, true_params, key=key),
         )
 
     def pruned(self, hypotheses, weights):
@@ -323,9 +352,14 @@ class BPinE(AbstractPlanner):
 
     def plan(self, carry, history, *, key):
         del key  # common random numbers: the episode's own keys
+        features = None
+        if self.perception is not None:  # on the host: render, then the backbone
+            now = int(history.t)
+            features = self.perception.features(carry.looks, history.current, now)
         hyps, weights = _cluster(
-            self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys
-        )
+            self.model, self.settings, self.scenario, history, carry.hypotheses, carry.keys,
+            features,
+        )  # fmt: skip
         hyps, weights, cparams = _game_inputs(
             self, carry.known, hyps, weights, carry.hypotheses, carry.weights
         )
@@ -415,5 +449,6 @@ def _bpine_outputs(planner: BPinE, sol, carry, hyps, weights):
         weights=weights,
         branching=branching,
         keys=carry.keys,
+        looks=carry.looks,
     )
     return plan, carry

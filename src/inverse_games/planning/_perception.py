@@ -1,0 +1,94 @@
+"""The ego's camera inside a planning loop: frame, features, then the belief.
+
+A belief planner with a `perception` (`BPinE(..., perception=CameraPerception(...))`)
+asks it, at every step, for the features of what its camera sees now, and passes them to
+its belief model next to the observation window (`MultiModalVAE.sample_posterior(y, n,
+key=..., features=f)`). Before a full window exists it uses the frame alone instead of
+the prior: the cue is visible from the first step.
+
+What the camera sees of each episode (the vehicles' looks) is fixed when the episode
+starts (`init`): the opponent's look follows its true intent through the scenario's cue
+(`sample_looks`), as the world would have it; the belief never sees the intent, only
+the frames. Frames get fresh nuisance every step. The rendering runs on the host, so the
+features are computed between the planner's compiled steps; their cost counts in the
+planning step time.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, PyTree
+
+from ..rendering import Camera, IntersectionRenderer, NuisanceRange, VehicleLook, sample_looks
+from ..scenarios import Intersection
+
+
+class AbstractPerception(eqx.Module):
+    """The ego's sensor of visual features (module docstring)."""
+
+    @abc.abstractmethod
+    def init(self, scenario, initial_states, true_params, *, key) -> PyTree:
+        """Per-episode state of the world's appearance (arrays with a leading `E`)."""
+
+    @abc.abstractmethod
+    def features(self, looks: PyTree, states: Float[Array, "E nx"], t: int) -> Float[Array, "E F"]:
+        """Features `(E, F)` of every episode's frame of its present joint state."""
+
+
+@eqx.filter_jit
+def _batched(backbone, frames):
+    return jax.vmap(backbone)(frames)
+
+
+class CameraPerception(AbstractPerception):
+    """Top-down frames of `scenario` (`IntersectionRenderer`, `size` pixels, the
+    scenario's cue) through a frozen `backbone` (`inverse_games.perception`), with
+    nuisance drawn from `nuisance` per frame. Seeds: the looks from the episode's planner
+    key, each frame's nuisance from that key and the step."""
+
+    scenario: Intersection
+    backbone: eqx.Module
+    size: int = eqx.field(default=96, static=True)
+    nuisance: NuisanceRange = NuisanceRange()
+
+    def init(self, scenario, initial_states, true_params, *, key):
+        truth = np.asarray(jax.vmap(scenario.truth)(true_params))
+        intents = [int(scenario.hidden_prior.component(jnp.asarray(g))) for g in truth]
+        seeds = np.asarray(jax.random.key_data(key)).reshape(len(truth), -1)[:, -1]
+        ego, opponent, kind = [], [], []
+        for intent, seed in zip(intents, seeds, strict=True):
+            e, o, _ = sample_looks(scenario.cue, intent, rng=np.random.default_rng([int(seed), 7]))
+            ego.append(e.colour)
+            opponent.append(o.colour)
+            kind.append(int(o.kind == "truck"))
+        return {
+            "ego_colour": np.asarray(ego, np.uint8),
+            "opponent_colour": np.asarray(opponent, np.uint8),
+            "opponent_kind": np.asarray(kind, np.int64),
+            "seeds": seeds.astype(np.int64),
+        }
+
+    def frames(self, looks, states, t: int) -> np.ndarray:
+        """`(E, size, size, 3)` uint8 frames of the present states."""
+        renderer = IntersectionRenderer(scenario=self.scenario, camera=Camera(size=self.size))
+        states = np.asarray(states)
+        out = np.empty((len(states), self.size, self.size, 3), np.uint8)
+        for e, state in enumerate(states):
+            rng = np.random.default_rng([int(looks["seeds"][e]), 8, int(t)])
+            pair = (
+                VehicleLook("car", tuple(int(c) for c in looks["ego_colour"][e])),
+                VehicleLook(
+                    "truck" if looks["opponent_kind"][e] else "car",
+                    tuple(int(c) for c in looks["opponent_colour"][e]),
+                ),
+            )
+            out[e] = renderer.render_state(state, pair, self.nuisance.sample(rng=rng))
+        return out
+
+    def features(self, looks, states, t: int):
+        return _batched(self.backbone, jnp.asarray(self.frames(looks, states, t)))
