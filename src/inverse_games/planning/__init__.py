@@ -12,7 +12,8 @@
 """
 
 from ..scenarios import flat_params  # re-exported: where planners' users met it first
-from ._belief import BeliefCarry, BeliefModel, BeliefSettings, BPinE
+from ._belief import BeliefCarry, BPinE
+from ._clusters import BeliefModel, BeliefSettings
 from ._exact import ExactBPinE, ExactCarry, GridBelief
 from ._kmeans import Clusters, kmeans, medoids
 from ._mle import MaximumLikelihood, MLECarry, MLEConfig, window_loss

@@ -31,7 +31,8 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ..games import shift_warm_start, solve_games
 from ..scenarios import GoalMixture
-from ._belief import BeliefCarry, BPinE, _bpine_outputs, _game_inputs, _initial_states, cluster
+from ._belief import BeliefCarry, BPinE, _bpine_outputs, _game_inputs, _initial_states
+from ._clusters import cluster
 
 _cluster = eqx.filter_jit(cluster)
 

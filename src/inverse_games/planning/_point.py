@@ -1,7 +1,7 @@
 """The point-estimate belief planners: B-MAP and St-BP (the paper's baselines that use
 the learned model, with a single hypothesis in the ordinary game).
 
-- `BMAP`: the heaviest k-means cluster of B-PinE's belief (`_belief._cluster`).
+- `BMAP`: the heaviest k-means cluster of B-PinE's belief (`_clusters._cluster`).
 - `StaticPrior` (St-BP): one sample of the learned prior per episode, kept throughout.
 """
 
@@ -15,7 +15,8 @@ from jaxtyping import PyTree
 from ..scenarios import AbstractScenario, flat_params
 from ..simulation import AbstractPlanner, Belief, GameCarry, solve_plan
 from ..solver import SemismoothNewton
-from ._belief import BeliefSettings, _cluster, _initial_hypotheses
+from ._belief import _initial_hypotheses
+from ._clusters import BeliefSettings, _cluster
 from ._solver import PLAN_SOLVER
 
 
