@@ -9,6 +9,7 @@ from ._belief import (
 )
 from ._episode import animate_episode, plot_episode, plot_goal_prior
 from ._intersection import draw_road, plot_equilibria
+from ._multimodal import plot_multimodal_posterior
 
 __all__ = [
     "animate_episode",
@@ -20,5 +21,6 @@ __all__ = [
     "plot_learned_prior",
     "plot_learning_curve",
     "plot_likelihood_landscape",
+    "plot_multimodal_posterior",
     "plot_posterior_snapshots",
 ]
