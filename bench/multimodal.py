@@ -1,0 +1,181 @@
+"""Multi-modal benchmark: the belief with camera frames in the paper's two variants.
+
+For each variant (`colour`: blue turns left, red goes straight; `type`: trucks never turn
+left), on this machine:
+
+1. a dataset of `--episodes` episodes with frames (`generate --cue V --frames`), the
+   frames' EfficientNet-Lite0 features, and a run trained by episodes with the image
+   path added (`train --modalities image,trajectory`; product fusion);
+2. `image_only_true_mode_mass`: on the held-out episodes' frames at step 0 (the opponent
+   has just appeared: no window), the posterior mass on the true intent's mode from the
+   frame alone, over the cued opponents (every opponent in `colour`, the trucks in
+   `type`), beside the trajectory-only belief's value at the same moment (its prior);
+3. `studies`: `--trials` trials of the variant's randomisation, B-PinE with the camera
+   (`B-PinE+camera`: frame, features, posterior every step) against B-PinE on the same
+   run without it (trajectory only), GT as the reference: collision rates per group with
+   Wilson intervals and the paired comparison (McNemar), minimum distance, cost relative
+   to GT, steering effort;
+4. `mm_bpine_step_ms`: one B-PinE+camera planning step for one episode, perception
+   included (median over the steps 16..75 of a replayed episode), and
+   `perception_ms` (render + features of one frame).
+
+Writes bench/results/multimodal.json. Everything is resumable (datasets, runs and
+studies resume where they stopped). About two hours on 2 cores with the defaults.
+
+Usage: python bench/multimodal.py [--episodes 300] [--trials 500] [--variants colour,type]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from inverse_games._io import atomic_path  # noqa: E402
+from inverse_games.data import (  # noqa: E402
+    FrameConfig,
+    add_features,
+    generate_dataset,
+    load_dataset,
+)
+from inverse_games.evaluation import StudyConfig, make_planners, run_study, trial_inputs  # noqa: E402
+from inverse_games.inference import load_run, train, train_multimodal  # noqa: E402
+from inverse_games.perception import efficientnet_lite0  # noqa: E402
+from inverse_games.scenarios import Intersection  # noqa: E402
+from inverse_games.simulation import simulate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+BACKBONE = "efficientnet-lite0"
+
+
+def build(variant: str, episodes: int, workers: int) -> Path:
+    """Dataset with frames and features, and the run with the image path (resumable)."""
+    data = HERE / "data" / f"mm-{variant}-{episodes}"
+    run = HERE / "data" / f"mm-{variant}-{episodes}-run"
+    scenario = Intersection(cue=variant)
+    generate_dataset(
+        scenario, data, episodes=episodes, seed=0, workers=workers, frames=FrameConfig()
+    )
+    add_features(data, efficientnet_lite0())
+    info = json.loads((run / "run.json").read_text()) if (run / "run.json").is_file() else {}
+    if "model" not in info:
+        train(data, run)
+    if "multimodal" not in json.loads((run / "run.json").read_text()):
+        train_multimodal(load_dataset(data), run, backbone=BACKBONE)
+    return run
+
+
+def image_only_mass(run_folder: Path, variant: str, episodes: int) -> dict:
+    """Mass on the true intent's mode at step 0 of the held-out episodes (module doc)."""
+    data = load_dataset(HERE / "data" / f"mm-{variant}-{episodes}")
+    run = load_run(run_folder)
+    frames = data.episode_frames("val")
+    feats = data.episode_features(BACKBONE, "val")[:, 0]
+    truth = data.episodes("val")["truth"]
+    prior = run.scenario.hidden_prior
+    intent = np.array([int(prior.component(jnp.asarray(g))) for g in truth])
+    cued = np.ones(len(truth), bool) if variant == "colour" else frames["opponent_kind"] == 1
+    keys = jax.random.split(jax.random.PRNGKey(0), len(truth))
+
+    def mass(samples, k):
+        comp = jax.vmap(prior.component)(samples)
+        return jnp.mean(comp == k)
+
+    frame_mass = [
+        float(mass(run.model.sample_posterior(None, 2000, key=key, features=f), k))
+        for f, key, k in zip(feats[cued], keys[cued], intent[cued], strict=True)
+    ]
+    prior_mass = [
+        float(mass(run.model.sample_prior(2000, key=key), k))
+        for key, k in zip(keys[cued], intent[cued], strict=True)
+    ]
+    return {
+        "image_trajectory": float(np.mean(frame_mass)),
+        "trajectory": float(np.mean(prior_mass)),
+        "opponents": int(cued.sum()),
+    }
+
+
+def study(run_folder: Path, variant: str, trials: int, workers: int) -> dict:
+    run = load_run(run_folder)
+    out = HERE / "data" / f"mm-{variant}-study-{trials}"
+    config = StudyConfig(trials=trials, planners=("GT", "B-PinE", "B-PinE+camera"))
+    summary = run_study(run, out, config, workers=workers)
+    keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "relative_cost_median",
+            "steering_median", "paired")  # fmt: skip
+    return {
+        group: {
+            {"B-PinE": "trajectory", "B-PinE+camera": "image_trajectory", "GT": "GT"}[p]: {
+                k: v for k, v in s.items() if k in keep
+            }
+            for p, s in per.items()
+        }
+        for group, per in summary.items()
+    }
+
+
+def step_ms(run_folder: Path) -> dict:
+    run = load_run(run_folder)
+    scenario = run.scenario
+    planner = make_planners(scenario, run.model, StudyConfig(planners=("B-PinE+camera",)))[
+        "B-PinE+camera"
+    ]
+    x0, params = trial_inputs(scenario, 0, 0, 8)
+    x0, params = x0[:1], jax.tree_util.tree_map(lambda a: a[:1], params)
+    gt = simulate(scenario, x0, params)
+    sys.path.insert(0, str(HERE))
+    from evaluate import replay_step_ms
+
+    replay_step_ms(scenario, planner, gt.states, params)  # compile
+    med, p90, _ = replay_step_ms(scenario, planner, gt.states, params)
+    perception = planner.perception
+    looks = perception.init(scenario, x0, params, key=jax.random.split(jax.random.PRNGKey(0), 1))
+    perception.features(looks, gt.states[:, 10], 10)
+    tic = time.perf_counter()
+    for t in range(20):
+        jax.block_until_ready(perception.features(looks, gt.states[:, t], t))
+    return {"mm_bpine_step_ms": med, "mm_bpine_step_ms_p90": p90,
+            "perception_ms": 1e3 * (time.perf_counter() - tic) / 20}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--trials", type=int, default=500)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--variants", default="colour,type")
+    args = parser.parse_args()
+    sys.path.insert(0, str(HERE))
+    from solver import machine
+
+    results = {"machine": machine(), "episodes": args.episodes, "trials": args.trials}
+    masses, studies = {}, {}
+    for variant in args.variants.split(","):
+        run = build(variant, args.episodes, args.workers)
+        masses[variant] = image_only_mass(run, variant, args.episodes)
+        print(variant, "image-only true-mode mass", masses[variant])
+        studies[variant] = study(run, variant, args.trials, args.workers)
+        if "step" not in results:
+            results["step"] = step_ms(run)
+    results["image_only_true_mode_mass"] = {
+        ("truck" if v == "type" else v): m["image_trajectory"] for v, m in masses.items()
+    }
+    results["image_only_detail"] = masses
+    results["studies"] = studies
+    results.update(results.pop("step", {}))
+    out = HERE / "results" / "multimodal.json"
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
