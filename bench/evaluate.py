@@ -23,7 +23,9 @@ Writes bench/results/evaluate.json with
   trials of the same screening (bench/configs/s1_exact.toml).
 
 `--run` (a run folder or `pretrained:<name>`, default `pretrained:intersection`) is the
-belief of the step timings and of every study; it is recorded as `run`.
+belief of the step timings and of every study run by this call; it is recorded as `run`
+(and the 1500-trial study's as `study_run`). Figures of an earlier call that this one
+does not measure (`--skip-study`, `--exact-trials 0`) are kept.
 
 Usage: python bench/evaluate.py [--study DIR] [--workers 2] [--skip-study]
        [--s1 DIR] [--exact-trials 120] [--run RUN]
@@ -198,18 +200,20 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--skip-study", action="store_true")
     parser.add_argument("--s1", type=Path, default=None, help="S1 study folder (run if new)")
-    parser.add_argument("--exact-trials", type=int, default=120)
+    parser.add_argument("--exact-trials", type=int, default=120, help="0: no exact study")
     parser.add_argument("--s1-trials", type=int, default=400)
     parser.add_argument("--run", default="pretrained:intersection")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from solver import machine
 
+    studied = study(args.study, args.run, args.workers, args.skip_study)
     results = {
         "machine": machine(),
         "run": args.run,
         **step_timings(_load(args.run)),
-        **study(args.study, args.run, args.workers, args.skip_study),
+        **studied,
+        **({"study_run": args.run} if studied else {}),
     }
     if args.s1 is not None:
         configs = HERE / "configs"
@@ -217,6 +221,7 @@ def main() -> None:
             args.s1, args.run, configs / "s1_study.toml", args.s1_trials, args.workers
         )
         exact = args.s1.with_name(args.s1.name + "-exact")
+    if args.s1 is not None and args.exact_trials > 0:
         if not (exact / "screen.json").is_file():  # the same screening serves it
             exact.mkdir(parents=True, exist_ok=True)
             shutil.copy(args.s1 / "screen.json", exact / "screen.json")
@@ -229,6 +234,10 @@ def main() -> None:
             args.workers,
         )
     out = HERE / "results" / "evaluate.json"
+    if out.is_file():  # figures this call did not measure stay as they were
+        old = json.loads(out.read_text())
+        old.setdefault("study_run", old.get("run", "pretrained:intersection"))
+        results = {**old, **results}
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(results, indent=1) + "\n")
     print(f"wrote {out}")
