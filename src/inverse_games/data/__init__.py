@@ -4,7 +4,8 @@ from ._dataset import Dataset, load_dataset
 from ._features import add_features, compute_features, load_features
 from ._format import FORMAT, VERSION, DatasetError
 from ._frames import FrameConfig, add_frames, load_frames
-from ._generate import generate_dataset, same_scenario, scenario_config, scenario_from_config
+from ._generate import generate_dataset
+from ._scenario import same_scenario, scenario_config, scenario_from_config
 from ._shards import episode_keys
 from ._windows import extract_windows, window_starts
 

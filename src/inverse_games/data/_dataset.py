@@ -18,7 +18,7 @@ from ._format import (
     read_manifest,
 )
 from ._frames import load_frames
-from ._generate import scenario_from_config
+from ._scenario import scenario_from_config
 
 SPLITS = ("train", "val", "all")
 

@@ -28,6 +28,7 @@ import numpy as np
 from .._io import atomic_path
 from ..rendering import CUES, Camera, IntersectionRenderer, NuisanceRange, sample_looks
 from ._format import DatasetError, load_shard, read_manifest, sha256, whole_files, write_manifest
+from ._scenario import scenario_from_config
 
 FRAME_ARRAYS = ("frames", "episode", "look_class", "opponent_kind", "opponent_colour", "ego_colour")
 REPAIR_FRAMES = "run the same `inverse-games generate ... --frames` command again to repair it"
@@ -168,7 +169,6 @@ def add_frames(
     written: an interrupted call resumes, and a missing or damaged file (checksum) is
     rendered again. A dataset whose frames were made with another `config` is refused."""
     from .._parallel import run_tasks
-    from ._generate import scenario_from_config
 
     folder = Path(folder)
     config = FrameConfig() if config is None else config

@@ -351,3 +351,15 @@ def _validation_batch(model, validation, dtype):
         jnp.asarray(np.repeat(flags[:, 0], len(y))), jnp.asarray(np.repeat(flags[:, 1], len(y))),
         jnp.asarray(np.tile(c, rep)), jnp.asarray(np.tile(z, (rep, 1)), dtype),
     )  # fmt: skip
+
+
+def multimodal_template(base, entry: dict) -> MultiModalVAE:
+    """A `MultiModalVAE` of a run's architecture (values to be overwritten by a load)."""
+    config = entry["config"]
+    dim = int(entry["feature_dim"])
+    dtype = base.obs_mean.dtype
+    return MultiModalVAE(
+        base, jnp.zeros((dim,), dtype), jnp.ones((dim,), dtype),
+        fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
+        tower=int(config["tower"]), backbone=str(entry["backbone"]), key=jax.random.PRNGKey(0),
+    )  # fmt: skip

@@ -78,7 +78,7 @@ def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
         raise RunError(f"{folder}: no model yet (training has not finished an epoch)")
     like = model_template(scenario, model_config, int(info["sizes"]["obs_dim"]))
     if "multimodal" in info:  # the fused encoder over the trajectory model
-        from ._train_multimodal import multimodal_template
+        from ._multimodal import multimodal_template
 
         like = multimodal_template(like, info["multimodal"])
     entry = info["model"]

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..data import Dataset
@@ -160,15 +159,3 @@ def train_multimodal(
     info["model"] = {"file": MULTIMODAL_FILE, "sha256": digest, "epoch": epoch}
     write_run(folder, info)
     return entry
-
-
-def multimodal_template(base, entry: dict) -> MultiModalVAE:
-    """A `MultiModalVAE` of a run's architecture (values to be overwritten by a load)."""
-    config = entry["config"]
-    dim = int(entry["feature_dim"])
-    dtype = base.obs_mean.dtype
-    return MultiModalVAE(
-        base, jnp.zeros((dim,), dtype), jnp.ones((dim,), dtype),
-        fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
-        tower=int(config["tower"]), backbone=str(entry["backbone"]), key=jax.random.PRNGKey(0),
-    )  # fmt: skip
