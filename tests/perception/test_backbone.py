@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import os
 import pickle
+import struct
 from pathlib import Path
 
 import jax
@@ -68,3 +69,56 @@ def test_efficientnet_matches_the_pytorch_port():
     assert np.abs(ref["features"][0] - ref["features"][1]).max() > 0.1
     with pytest.raises(ValueError, match=r"frame has shape \(H, W, 3\), got \(96, 96, 4\)"):
         backbone(jnp.zeros((96, 96, 4), jnp.uint8))
+
+
+def _crafted(path, size, stride, offset=0, numel=1, state=None):
+    """A legacy-layout file written opcode by opcode (no PyTorch): a state dict `{"w": a
+    float tensor of `size` and `stride` at `offset` into a storage of `numel` zeros}`, or
+    the plain pickle of `state`."""
+
+    def text(v):
+        b = v.encode()
+        return b"X" + struct.pack("<I", len(b)) + b
+
+    def integer(v):
+        return b"J" + struct.pack("<i", v)
+
+    def tup(vs):
+        return b"(" + b"".join(integer(v) for v in vs) + b"t"
+
+    head = b"".join(pickle.dumps(o, protocol=2) for o in (0x1950A86A20F9469CFC6C, 1001, {}))
+    if state is not None:
+        main = pickle.dumps(state, protocol=2)
+    else:
+        storage = (
+            b"(" + text("storage") + b"ctorch\nFloatStorage\n" + text("0") + text("cpu")
+            + integer(numel) + b"Nt"
+        )  # fmt: skip
+        tensor = (
+            b"ctorch._utils\n_rebuild_tensor_v2\n(" + storage + b"Q" + integer(offset)
+            + tup(size) + tup(stride) + b"\x89Nt" + b"R"
+        )  # fmt: skip
+        main = b"\x80\x02ccollections\nOrderedDict\n)R(" + text("w") + tensor + b"u."
+    if state is not None:  # no storages
+        path.write_bytes(head + main + pickle.dumps([], protocol=2))
+        return path
+    data = struct.pack("<q", numel) + np.zeros(numel, np.float32).tobytes()
+    path.write_bytes(head + main + pickle.dumps(["0"], protocol=2) + data)
+    return path
+
+
+def test_views_past_their_storage_and_odd_files_are_refused(tmp_path):
+    """A tensor that claims more elements than its storage holds, or a negative stride,
+    is refused before any memory outside the buffer is read; a file with no tensors, or a
+    nested checkpoint, is named as such."""
+    import collections
+
+    path = tmp_path / "crafted.pt"
+    assert read_state_dict(_crafted(path, (2,), (1,), numel=2))["w"].tolist() == [0.0, 0.0]
+    for size, stride in [((16,), (1,)), ((2,), (-1000,))]:
+        with pytest.raises(WeightsError, match="runs past its storage|not a plain view"):
+            read_state_dict(_crafted(path, size, stride))
+    with pytest.raises(WeightsError, match="holds no tensors"):
+        read_state_dict(_crafted(path, (1,), (1,), state=collections.OrderedDict(a=1)))
+    with pytest.raises(WeightsError, match="nested dict"):
+        read_state_dict(_crafted(path, (1,), (1,), state={"state_dict": {"a": 1}}))

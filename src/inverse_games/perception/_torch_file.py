@@ -51,6 +51,23 @@ class _Tensor:
 
     def array(self) -> np.ndarray:
         data = self.storage.data
+        if data is None:
+            raise WeightsError(f"weights file: a tensor's storage {self.storage.key!r} has no data")
+        size, stride, offset = tuple(self.size), tuple(self.stride), self.offset
+        ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (*size, *stride, offset))
+        if not ints or len(size) != len(stride) or offset < 0 or min((*size, *stride, 0)) < 0:
+            raise WeightsError(
+                f"weights file: a tensor of size {size}, stride {stride}, offset {offset!r} "
+                "is not a plain view of its storage"
+            )
+        # The last element a view reaches must lie inside the storage: as_strided itself
+        # would read whatever memory follows the buffer.
+        last = offset + sum((n - 1) * k for n, k in zip(size, stride, strict=True))
+        if all(size) and last >= len(data):
+            raise WeightsError(
+                f"weights file: a tensor of size {size} at offset {offset} runs past its "
+                f"storage of {len(data)} elements"
+            )
         itemsize = data.dtype.itemsize
         view = np.lib.stride_tricks.as_strided(
             data[self.offset :],
@@ -62,6 +79,8 @@ class _Tensor:
 
 
 def _rebuild_tensor_v2(storage, storage_offset, size, stride, *_):
+    if not isinstance(storage, _Storage):
+        raise WeightsError("weights file: a tensor without a storage")
     return _Tensor(storage, storage_offset, size, stride)
 
 
@@ -106,6 +125,13 @@ def _resolve(obj) -> dict[str, np.ndarray]:
     for name, value in obj.items():
         if isinstance(value, _Tensor):
             out[str(name)] = value.array()
+        elif isinstance(value, dict):
+            raise WeightsError(
+                f"weights file: entry {name!r} is a nested dict (a checkpoint?); save its "
+                "state dict alone, or read it and pick the tensors yourself"
+            )
+    if not out:
+        raise WeightsError("weights file: holds no tensors")
     return out
 
 
@@ -122,6 +148,8 @@ def _read_legacy(raw: bytes) -> dict[str, np.ndarray]:
     for key in keys:
         storage = storages[str(key)]
         (numel,) = struct.unpack("<q", f.read(8))
+        if numel < 0 or numel != storage.numel:
+            raise WeightsError(f"weights file: storage {storage.key!r} has a bad size {numel}")
         nbytes = numel * np.dtype(storage.dtype).itemsize
         buffer = f.read(nbytes)
         if len(buffer) != nbytes:
@@ -157,5 +185,8 @@ def read_state_dict(path: str | Path, *, sha256: str | None = None) -> dict[str,
         return _read_zip(raw) if zipfile.is_zipfile(io.BytesIO(raw)) else _read_legacy(raw)
     except WeightsError:
         raise
-    except (pickle.UnpicklingError, EOFError, KeyError, IndexError, struct.error) as err:
+    except (
+        pickle.UnpicklingError, EOFError, KeyError, IndexError, struct.error, TypeError,
+        ValueError, AttributeError, zipfile.BadZipFile,
+    ) as err:  # fmt: skip
         raise WeightsError(f"{path}: unreadable weights file ({err})") from None
