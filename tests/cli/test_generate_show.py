@@ -112,6 +112,7 @@ def _error_line(capsys) -> str:
         (["--workers", "0"], "--workers must be >= 1, got 0"),
         (["--noise", "-1"], "--noise must be >= 0, got -1.0"),
         (["--frames", "--frame-size", "8"], "--frame-size must lie in 16..1024 pixels, got 8"),
+        (["--frame-size", "64"], "--frame-size is a setting of --frames; add --frames"),
         (
             ["--scenario", "highway", "--cue", "colour"],
             "--cue is an option of the intersection, not of 'highway'",

@@ -79,7 +79,8 @@ def _moments(model, y, f):
 
 def test_each_subset_of_modalities_gives_the_exact_posterior(fitted):
     model, losses, val = fitted
-    assert losses[-200:].mean() < losses[:10].mean() - 1.0 and min(val) < val[0] - 1.0
+    held_out = [v for _, v in val]
+    assert losses[-200:].mean() < losses[:10].mean() - 1.0 and min(held_out) < held_out[0] - 1.0
     rng = np.random.default_rng(9)
     y, f, c, g = _data(200, rng)
     # The window alone: the exact posterior under the prior and the linear likelihood.

@@ -79,8 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--frame-size",
         type=int,
-        default=96,
-        help="frame size in pixels with --frames (default: %(default)s)",
+        default=None,
+        help="frame size in pixels with --frames (default: 96)",
     )
     parser.add_argument(
         "--cue",
@@ -113,7 +113,9 @@ def _check(args: argparse.Namespace) -> None:
                 "--ray-address needs Ray, which is not installed here: "
                 "pip install 'inverse-games[ray]'"
             )
-    if args.frames and not 16 <= args.frame_size <= 1024:
+    if args.frame_size is not None and not args.frames:
+        raise ValueError("--frame-size is a setting of --frames; add --frames")
+    if args.frames and args.frame_size is not None and not 16 <= args.frame_size <= 1024:
         raise ValueError(f"--frame-size must lie in 16..1024 pixels, got {args.frame_size}")
     if args.frames and importlib.util.find_spec("pygame") is None:
         raise ValueError("--frames needs pygame-ce: pip install 'inverse-games[render]'")
@@ -156,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         workers=workers,
         ray_address=args.ray_address,
-        frames=FrameConfig(size=args.frame_size) if args.frames else None,
+        frames=FrameConfig(size=args.frame_size or 96) if args.frames else None,
     )
     summary = load_dataset(out).summary()
     print(", ".join(f"{k}={v}" for k, v in summary.items()))

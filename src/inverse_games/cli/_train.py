@@ -30,15 +30,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--backbone",
-        default="efficientnet-lite0",
+        default=None,
         help="visual features with --modalities image,...: efficientnet-lite0 (default, the "
         "frames as they are) or efficientnet-lite0@224 (resized to 224 px first)",
     )
     parser.add_argument(
         "--fusion",
         choices=("product", "joint"),
-        default="product",
-        help="how the frame enters the posterior: 'product' (default) of the trajectory "
+        default=None,
+        help="how the frame enters the posterior with --modalities image,...: 'product' "
+        "(default) of the trajectory "
         "posterior and a classifier of the intent from the frame, or 'joint', one network "
         "over both (see inverse_games.inference.MultiModalVAE)",
     )
@@ -110,6 +111,10 @@ def run(args: argparse.Namespace) -> int:
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
     modalities = _modalities(args.modalities)
+    if "image" not in modalities and (args.backbone or args.fusion):
+        raise ValueError("--backbone and --fusion are settings of --modalities image,trajectory")
+    args.backbone = args.backbone or "efficientnet-lite0"
+    args.fusion = args.fusion or "product"
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")

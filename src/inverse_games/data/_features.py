@@ -132,6 +132,13 @@ def load_features(
         raise DatasetError(
             f"{folder}: no {key!r} features (cached: {known or 'none'}); run add_features"
         )
+    frames = {k: v for k, v in (manifest.get("frames") or {}).items() if k != "files"}
+    if info["frames"] and info["frames"] != frames:
+        raise DatasetError(
+            f"{folder}: the {key!r} features were computed from frames made with other "
+            f"settings ({info['frames']}) than the dataset's frames now ({frames}); run "
+            "add_features again after removing them"
+        )
     entry = info["files"].get(shard["file"])
     path = folder / (entry["file"] if entry else features_name(key, shard["file"]))
     if entry is None or not path.is_file():

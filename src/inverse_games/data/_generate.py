@@ -202,8 +202,9 @@ def generate_dataset(
             for s in old["shards"]
             if (out / s["file"]).is_file() and sha256(out / s["file"]) == s["sha256"]
         ]
-        if old.get("frames"):  # frames depend on the states only: still valid
-            manifest["frames"] = old["frames"]
+        for side in ("frames", "features"):  # they depend on the states only: still valid
+            if old.get(side):
+                manifest[side] = old[side]
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -79,9 +79,16 @@ class CueExpert(eqx.Module):
     classifier: MLP
     feature_mean: Float[Array, " F"]
     feature_std: Float[Array, " F"]
+    log_label_prior: Float[Array, " K"]
 
     def __call__(self, f: Float[Array, " F"]) -> Float[Array, " K"]:
         return jax.nn.log_softmax(self.classifier((f - self.feature_mean) / self.feature_std))
+
+    def likelihood_ratio(self, f: Float[Array, " F"]) -> Float[Array, " K"]:
+        """`log q(c | f) - log pi(c)`, with `pi` the frequencies of the components in the
+        examples the classifier was fitted on: what the frame adds to a posterior over
+        `c` (exact for a calibrated classifier, whatever the prior's weights are)."""
+        return self(f) - self.log_label_prior
 
 
 class MultiModalVAE(eqx.Module):
@@ -93,6 +100,7 @@ class MultiModalVAE(eqx.Module):
     base: StructuredVAE
     encoder: FusedEncoder | CueExpert
     backbone: str = eqx.field(static=True)
+    frames: tuple = eqx.field(static=True)
 
     def __init__(
         self,
@@ -104,14 +112,16 @@ class MultiModalVAE(eqx.Module):
         widths: tuple[int, ...] = (512,),
         tower: int = 256,
         backbone: str = "unknown",
+        frames: dict | None = None,
         key: PRNGKeyArray,
     ):
         """`base`: the trajectory model (its prior, decoder and, for `"product"`, its
         encoder are kept); the features' normaliser `(F,)`; `fusion` (module docstring);
         `widths` the hidden widths of the expert, or of each tower and the fusion network,
         and `tower` the towers' output size (`"joint"`); `backbone` the name of the
-        features' backbone (`inverse_games.perception.backbone`), for the planners'
-        camera."""
+        features' backbone (`inverse_games.perception.backbone`) and `frames` the settings
+        of the frames it saw (a dataset manifest's `"frames"` entry without its files:
+        size, nuisance, cue), both for the planners' camera (`frame_settings`)."""
         if fusion not in FUSIONS:
             raise ValueError(f"MultiModalVAE: fusion must be one of {FUSIONS}, got {fusion!r}")
         feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
@@ -126,8 +136,11 @@ class MultiModalVAE(eqx.Module):
         mean, std = feature_mean.astype(dtype), feature_std.astype(dtype)
         self.base = base
         self.backbone = backbone
+        self.frames = _freeze(frames or {})
         if fusion == "product":
-            self.encoder = CueExpert(MLP(mean.shape[0], n_c, widths, key=k_f), mean, std)
+            self.encoder = CueExpert(
+                MLP(mean.shape[0], n_c, widths, key=k_f), mean, std, base.prior_log_weights
+            )
             return
         out = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
         self.encoder = FusedEncoder(
@@ -137,6 +150,11 @@ class MultiModalVAE(eqx.Module):
             feature_mean=mean,
             feature_std=std,
         )
+
+    @property
+    def frame_settings(self) -> dict:
+        """The settings of the frames the image path was fitted on (`{}` if unknown)."""
+        return _thaw(self.frames)
 
     @property
     def fusion(self) -> str:
@@ -152,7 +170,7 @@ class MultiModalVAE(eqx.Module):
 
     def __getattr__(self, name):
         # Everything the trajectory model knows (prior, decoder, box, noise) is `base`'s.
-        if name in ("base", "encoder", "backbone"):
+        if name in ("base", "encoder", "backbone", "frames"):
             raise AttributeError(name)
         return getattr(self.base, name)
 
@@ -206,7 +224,7 @@ class MultiModalVAE(eqx.Module):
         else:
             log_w, means, stds = base.encode(observation)
         if features is not None:  # q(c | y) q(c | f) / p(c), renormalised
-            log_w = jax.nn.log_softmax(log_w + self.encoder(f) - base.prior_log_weights)
+            log_w = jax.nn.log_softmax(log_w + self.encoder.likelihood_ratio(f))
         return log_w, means, stds
 
     def encode_masked(self, y_norm, f, has_y, has_f):
@@ -232,6 +250,24 @@ class MultiModalVAE(eqx.Module):
         return jax.tree_util.tree_map(
             lambda x: x.astype(dtype) if eqx.is_inexact_array(x) else x, self
         )
+
+
+def _freeze(value):
+    """A hashable copy of JSON-like settings (dicts as sorted item tuples, lists as
+    tuples), for a static field."""
+    if isinstance(value, dict):
+        return ("__dict__", tuple((k, _freeze(v)) for k, v in sorted(value.items())))
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value):
+    if isinstance(value, tuple) and len(value) == 2 and value[0] == "__dict__":
+        return {k: _thaw(v) for k, v in value[1]}
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
 
 
 def _log_q(model: MultiModalVAE, y, f, has_y, has_f, c, z):
@@ -290,7 +326,8 @@ def fit_multimodal(
     stopping). Why: the frames of one episode are all alike, so a network can learn to
     recognise an episode from its frame noise and recall its goal; on new episodes that
     is a confident wrong posterior. Returns the model, the losses `-mean log q` per
-    step, and the validation losses (empty without `validation`)."""
+    step, and the validation losses as `(step, loss)` pairs (empty without
+    `validation`); a non-finite validation loss raises `FloatingPointError`."""
     y = np.asarray(observations)
     f, c, z = np.asarray(features), np.asarray(components), np.asarray(latents)
     n = len(y)
@@ -304,24 +341,44 @@ def fit_multimodal(
             f"fit_multimodal: windows ({model.obs_dim},) and features ({model.feature_dim},) "
             f"per example, got {y.shape[1:]} and {f.shape[1:]}"
         )
+    n_c, n_l = model.base.components, model.base.latent_dim
+    if z.shape[1:] != (n_l,) or c.ndim != 1 or not np.all((c >= 0) & (c < n_c)):
+        raise ValueError(
+            f"fit_multimodal: latents ({n_l},) per example and components in 0..{n_c - 1}, "
+            f"got latents {z.shape[1:]} and components in {c.min()}..{c.max()}"
+        )
+    if validation is not None and not len(validation[0]):
+        raise ValueError("fit_multimodal: the validation set is empty")
     dtype = model.base.obs_mean.dtype
     y_norm = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(y, dtype)))
+    encoder = model.encoder
+    if isinstance(encoder, CueExpert):  # the frequencies the classifier will learn
+        counts = np.bincount(c, minlength=n_c) + 0.5
+        prior = jnp.asarray(np.log(counts / counts.sum()), dtype)
+        encoder = eqx.tree_at(lambda e: e.log_label_prior, encoder, prior)
     schedule = optax.cosine_decay_schedule(float(learning_rate), int(steps), alpha=0.05)
     optimizer = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
-    encoder = model.encoder
     opt_state = optimizer.init(eqx.filter(encoder, eqx.is_array))
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
     size = min(batch_size, n)
     losses, val_losses = [], []
-    best = (np.inf, encoder)
+    best = (np.inf, encoder, 0)
     if validation is not None:
         val = _validation_batch(model, validation, dtype)
+
+    def check(step):
+        v = float(_loss(encoder, model, *val))
+        if not np.isfinite(v):
+            raise FloatingPointError(
+                f"fit_multimodal: the held-out loss is {v} at step {step} (the fit diverged; "
+                "lower the learning rate)"
+            )
+        val_losses.append((step, v))
+        return (v, encoder, step) if v < best[0] else best
+
     for step in range(int(steps)):
         if validation is not None and step % check_every == 0:
-            v = float(_loss(encoder, model, *val))
-            val_losses.append(v)
-            if v < best[0]:
-                best = (v, encoder)
+            best = check(step)
         idx = rng.choice(n, size, replace=False)
         has_y, has_f = subset_flags(size, rng, dtype)
         encoder, opt_state, loss = _step(
@@ -331,10 +388,7 @@ def fit_multimodal(
         )  # fmt: skip
         losses.append(loss)
     if validation is not None:
-        v = float(_loss(encoder, model, *val))
-        val_losses.append(v)
-        if v < best[0]:
-            best = (v, encoder)
+        best = check(int(steps))
         encoder = best[1]
     fitted = eqx.tree_at(lambda m: m.encoder, model, encoder)
     return fitted, np.asarray(jnp.stack(losses)), val_losses
@@ -361,5 +415,6 @@ def multimodal_template(base, entry: dict) -> MultiModalVAE:
     return MultiModalVAE(
         base, jnp.zeros((dim,), dtype), jnp.ones((dim,), dtype),
         fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
-        tower=int(config["tower"]), backbone=str(entry["backbone"]), key=jax.random.PRNGKey(0),
+        tower=int(config["tower"]), backbone=str(entry["backbone"]),
+        frames=entry.get("frames"), key=jax.random.PRNGKey(0),
     )  # fmt: skip

@@ -77,7 +77,12 @@ def load_run(folder: str | Path, *, epoch: int | None = None) -> TrainedRun:
     if "model" not in info:
         raise RunError(f"{folder}: no model yet (training has not finished an epoch)")
     like = model_template(scenario, model_config, int(info["sizes"]["obs_dim"]))
-    if "multimodal" in info:  # the fused encoder over the trajectory model
+    if "multimodal" in info and epoch is not None:
+        raise RunError(
+            f"{folder}: a run with the image modality keeps one model (its epochs' files "
+            "are the trajectory model's); load it without epoch="
+        )
+    if "multimodal" in info:  # the image path over the trajectory model
         from ._multimodal import multimodal_template
 
         like = multimodal_template(like, info["multimodal"])

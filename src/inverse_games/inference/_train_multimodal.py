@@ -23,6 +23,7 @@ import numpy as np
 
 from ..data import Dataset
 from ._checkpoint import RunError, read_run, write_leaves, write_run
+from ._data import dataset_fingerprint
 from ._multimodal import FUSIONS, MultiModalVAE, fit_multimodal
 
 MULTIMODAL_FILE = "model-multimodal.eqx"
@@ -100,6 +101,12 @@ def train_multimodal(
         trajectory_entry = info["multimodal"]["trajectory_model"]
     else:
         base, trajectory_entry = run.model, info["model"]
+    if info.get("dataset") != dataset_fingerprint(dataset):
+        raise RunError(
+            f"{folder}: the run was trained on another dataset than {dataset.folder}; the "
+            "image path is fitted on the run's own data (its episodes' goals)"
+        )
+    frames = {k: v for k, v in (dataset.manifest.get("frames") or {}).items() if k != "files"}
     path = folder / EPISODES_FILE
     if run.train_config.method != "episodes" or not path.is_file():
         raise RunError(
@@ -125,7 +132,7 @@ def train_multimodal(
     key = jax.random.PRNGKey(config.seed)
     model = MultiModalVAE(
         base, f[~val].mean(0), f[~val].std(0) + 1e-3, fusion=config.fusion,
-        widths=config.widths, tower=config.tower, backbone=backbone,
+        widths=config.widths, tower=config.tower, backbone=backbone, frames=frames,
         key=jax.random.fold_in(key, 0),
     )  # fmt: skip
     if progress:
@@ -144,12 +151,13 @@ def train_multimodal(
     entry = {
         "backbone": backbone,
         "feature_dim": int(f.shape[1]),
+        "frames": frames,
         "config": config.to_dict(),
         "train_windows": int((~val).sum()),
         "held_out_windows": int(val.sum()),
         "train_loss": float(np.mean(losses[-max(len(losses) // 20, 1) :])),
-        "val_losses": [float(v) for v in val_losses],
-        "best_step": int(np.argmin(val_losses)) * 250,
+        "val_losses": [[int(t), float(v)] for t, v in val_losses],
+        "best_step": int(min(val_losses, key=lambda tv: tv[1])[0]),
         "wall_s": time.perf_counter() - t0,
         "trajectory_model": trajectory_entry,
     }

@@ -57,12 +57,18 @@ class CameraPerception(AbstractPerception):
     nuisance: NuisanceRange = NuisanceRange()
 
     def init(self, scenario, initial_states, true_params, *, key):
+        if getattr(scenario, "cue", self.scenario.cue) != self.scenario.cue:
+            raise ValueError(
+                f"CameraPerception: the simulated scenario's cue is {scenario.cue!r}, the "
+                f"camera's {self.scenario.cue!r}"
+            )
         truth = np.asarray(jax.vmap(scenario.truth)(true_params))
         intents = [int(scenario.hidden_prior.component(jnp.asarray(g))) for g in truth]
         seeds = np.asarray(jax.random.key_data(key)).reshape(len(truth), -1)[:, -1]
         ego, opponent, kind = [], [], []
         for intent, seed in zip(intents, seeds, strict=True):
-            e, o, _ = sample_looks(scenario.cue, intent, rng=np.random.default_rng([int(seed), 7]))
+            rng = np.random.default_rng([int(seed), 7])
+            e, o, _ = sample_looks(self.scenario.cue, intent, rng=rng)
             ego.append(e.colour)
             opponent.append(o.colour)
             kind.append(int(o.kind == "truck"))
