@@ -27,6 +27,11 @@ belief of the step timings and of every study run by this call; it is recorded a
 (and the 1500-trial study's as `study_run`). Figures of an earlier call that this one
 does not measure (`--skip-study`, `--exact-trials 0`) are kept.
 
+bench/results/s1_study_state.tar.gz holds the S1 study's folder (screening, chunks,
+summary; no compilation cache) as measured: `tar xzf bench/results/s1_study_state.tar.gz
+-C bench/data` and `--s1 bench/data/s1-episodes` read it instead of running it again, and
+the exact study reuses its screening.
+
 Usage: python bench/evaluate.py [--study DIR] [--workers 2] [--skip-study]
        [--s1 DIR] [--exact-trials 120] [--run RUN]
 """
