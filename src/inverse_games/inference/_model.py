@@ -221,7 +221,11 @@ class StructuredVAE(eqx.Module):
         """`q(c, z | y)` for a raw observation window `y`: the log-probabilities `(K,)` of
         the components, and per component the mean and standard deviation `(K, L)` of
         the Gaussian `q(z | y, c)`."""
-        out = self.encoder(self.normalise(y))
+        return self.split(self.encoder(self.normalise(y)))
+
+    def split(self, out: Float[Array, " o"]):
+        """An encoder's raw output `(K (2 L + 1),)` as `q(c, z | .)`: log component
+        probabilities `(K,)`, means and standard deviations `(K, L)` (`encode`)."""
         n_c, n_l = self.components, self.latent_dim
         gauss = out[: n_c * 2 * n_l].reshape(n_c, 2, n_l)
         logits = out[n_c * 2 * n_l :] if n_c > 1 else jnp.zeros((1,), out.dtype)

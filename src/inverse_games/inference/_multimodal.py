@@ -201,11 +201,7 @@ class MultiModalVAE(eqx.Module):
         return y, f, has_y, has_f
 
     def _split(self, out):
-        n_c, n_l = self.base.components, self.base.latent_dim
-        gauss = out[: n_c * 2 * n_l].reshape(n_c, 2, n_l)
-        logits = out[n_c * 2 * n_l :] if n_c > 1 else jnp.zeros((1,), out.dtype)
-        std = jax.nn.softplus(gauss[:, 1]) + self.base.min_scale
-        return jax.nn.log_softmax(logits), gauss[:, 0], std
+        return self.base.split(out)
 
     def encode(
         self,
