@@ -63,7 +63,7 @@ def test_array_like_params_solve_like_arrays(reference, goal):
 
 
 def test_params_conversion_keeps_the_pytree_structure():
-    from inverse_games.games._trajectory_game import as_param_arrays
+    from inverse_games.games._params import as_param_arrays
 
     out = as_param_arrays({"goals": [[0.15, 0.5], [0.1, -0.2]], "weight": 0.5, "n": 3})
     assert out["goals"].shape == (2, 2) and out["goals"].dtype == jnp.float64
@@ -97,7 +97,11 @@ def test_batched_solve_converts_and_checks_params_too():
 
 
 def test_intersection_params_of_the_wrong_shape():
+    # The intersection declares its params' shape: the declared one is named (games that
+    # declare none get the stage function's failure above).
     scn = Intersection()
     x0, _ = scn.sample_episode(key=jax.random.PRNGKey(0))
-    with pytest.raises(ValueError, match=r"player 0's stage cost failed .* shape \(2, 3\)"):
+    with pytest.raises(
+        ValueError, match=r"solve_game: params has shape \(2, 3\), expected \(2, 2\)"
+    ):
         g.solve_game(scn.game(), x0, [[0.15, 0.5, 0.0], [0.1, -0.2, 0.0]])

@@ -4,6 +4,7 @@ from ._contingency import ContingencyGame, ContingencyParams
 from ._dynamics import AbstractDynamics, Bicycle, DoubleIntegrator, FunctionDynamics, Unicycle
 from ._gnep import GNEP, GNEPSolution, solve_gnep, solve_gnep_batch
 from ._helpers import halfspace, smooth_max
+from ._params import AbstractParamSpec, ParamSpec
 from ._solve import GameSolution, shift_warm_start, solve_game, solve_games
 from ._stagewise import StagewiseStructure
 from ._trajectory_game import Player, Trajectory, TrajectoryGame
@@ -11,6 +12,7 @@ from ._trajectory_game import Player, Trajectory, TrajectoryGame
 __all__ = [
     "GNEP",
     "AbstractDynamics",
+    "AbstractParamSpec",
     "Bicycle",
     "ContingencyGame",
     "ContingencyParams",
@@ -18,6 +20,7 @@ __all__ = [
     "FunctionDynamics",
     "GNEPSolution",
     "GameSolution",
+    "ParamSpec",
     "Player",
     "StagewiseStructure",
     "Trajectory",

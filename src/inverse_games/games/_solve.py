@@ -17,7 +17,8 @@ from jaxtyping import Array, Float, PyTree
 
 from ..solver import AbstractStructure, MCPSolution, SemismoothNewton
 from ._gnep import solve_gnep, solve_gnep_batch
-from ._trajectory_game import Trajectory, TrajectoryGame, as_param_arrays
+from ._params import as_param_arrays
+from ._trajectory_game import Trajectory, TrajectoryGame
 
 
 class _AcceptTrajectory(eqx.Module):
@@ -135,8 +136,16 @@ def solve_game(
     Array-like leaves of `params` (lists or tuples of numbers, numpy arrays, floats) are
     converted to JAX arrays first; a cost or constraint that fails on the given params
     (e.g. a goal of the wrong shape) raises a ValueError naming it and the shapes.
+    Shapes are checked at trace time (so also under `jax.jit` / `jax.vmap`): params
+    against the game's `param_spec` where it declares one, the initial state and the warm
+    start against the game's dimensions; a mismatch raises a ValueError naming the
+    argument, the expected and the given shape, before anything is solved. Values a spec
+    constrains (contingency weights, risk) raise when concrete and give
+    `RESULTS.invalid_input` when traced.
     """
     params = as_param_arrays(params, "solve_game")
+    if game.param_spec is not None:
+        params = game.param_spec.check(params, "solve_game")
     x0 = jnp.asarray(initial_state)
     if not jnp.issubdtype(x0.dtype, jnp.floating):
         x0 = x0.astype(jnp.result_type(float))
@@ -173,7 +182,7 @@ def _solve_game(game, x0, params, z, solver, accept) -> GameSolution:
     # re-traces every stage function on every call (milliseconds per call).
     if z is not None and z.shape != (n + problem.m,):
         raise ValueError(
-            f"solve_game: warm start has shape {z.shape}, expected ({n + problem.m},) "
+            f"solve_game: warm_start has shape {z.shape}, expected ({n + problem.m},) "
             f"({n} controls + {problem.m} multipliers)"
         )
     u0, lam0 = (None, None) if z is None else (z[:n], z[n:])
@@ -211,7 +220,10 @@ def solve_games(
     `accept` is the selection rule of `solve_game`.
     `structure=DenseStructure()` trades speed for robustness (Levenberg-Marquardt steps
     on the full KKT system; used to rescue failed solves). Array-like leaves of `params`
-    are converted to JAX arrays first (see `solve_game`).
+    are converted to JAX arrays first, and shapes are checked as in `solve_game`: every
+    argument's members (after the leading batch axis) and the batch sizes, which must
+    agree. Invalid values a spec constrains flag their members `invalid_input` (concrete
+    or not, like NaN).
     """
     params = as_param_arrays(params, "solve_games")
     x0 = jnp.asarray(initial_states)
@@ -226,10 +238,17 @@ def solve_games(
         if getattr(leaf, "shape", ())[:1] != (n_batch,):
             raise ValueError(
                 f"solve_games: every params leaf needs a leading batch axis of {n_batch}, "
-                f"got shape {getattr(leaf, 'shape', ())}"
+                f"got shape {getattr(leaf, 'shape', ())} (initial_states has shape {x0.shape})"
             )
+    if game.param_spec is not None:
+        params = game.param_spec.check(params, "solve_games", batch=n_batch)
     if warm_starts is not None:
         warm_starts = jnp.asarray(warm_starts)
+        if warm_starts.ndim != 2 or warm_starts.shape[0] != n_batch:
+            raise ValueError(
+                f"solve_games: warm_starts has shape {warm_starts.shape}, expected "
+                f"({n_batch}, n_z) (initial_states has shape {x0.shape})"
+            )
     return _solve_games(game, x0, params, warm_starts, slots, solver, structure, accept)
 
 

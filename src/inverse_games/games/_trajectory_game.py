@@ -27,6 +27,7 @@ from jaxtyping import Array, Float, PyTree
 from ..solver import SemismoothNewton
 from ._dynamics import AbstractDynamics
 from ._gnep import GNEP
+from ._params import AbstractParamSpec, as_param_spec
 from ._stagewise import StagewiseStructure
 
 if TYPE_CHECKING:
@@ -51,41 +52,6 @@ def _bounds(bounds, dim, name) -> tuple[np.ndarray, np.ndarray]:
         i = int(np.nonzero(lo > hi)[0][0])
         raise ValueError(f"{name}: lower > upper at index {i} ({lo[i]} > {hi[i]})")
     return lo, hi
-
-
-def _is_number_list(x) -> bool:
-    """A (nested) plain list or tuple of numbers, such as `[[0.15, 0.5], [0.1, -0.2]]`
-    (named tuples and other containers are pytree structure, not arrays)."""
-    if type(x) not in (list, tuple) or len(x) == 0:
-        return False
-    return all(
-        _is_number_list(v)
-        or (isinstance(v, int | float | np.number) and not isinstance(v, bool | np.bool_))
-        for v in x
-    )
-
-
-def as_param_arrays(params: PyTree, where: str = "solve_game") -> PyTree:
-    """`params` with its array-like leaves as JAX arrays: plain lists and tuples of numbers
-    (floating point), numpy arrays and Python floats. Without this a list's numbers would
-    be separate static leaves and a user's cost would meet a Python list inside a trace."""
-
-    def convert(x):
-        if _is_number_list(x):
-            try:
-                array = np.asarray(x, dtype=float)
-            except ValueError:
-                raise ValueError(
-                    f"{where}: params entry {x!r} is a ragged list, not an array"
-                ) from None
-            return jnp.asarray(array, dtype=jnp.result_type(float))
-        if isinstance(x, np.ndarray | np.generic) and not isinstance(x, np.bool_):
-            return jnp.asarray(x)
-        if isinstance(x, float):
-            return jnp.asarray(x, dtype=jnp.result_type(float))
-        return x
-
-    return jax.tree_util.tree_map(convert, params, is_leaf=_is_number_list)
 
 
 def _shapes(tree) -> str:
@@ -186,11 +152,18 @@ class _Block(eqx.Module):
 
 class TrajectoryGame(eqx.Module):
     """An open-loop trajectory game with `players`, horizon `T` and optional shared
-    stage constraints `shared_constraints(states_t, controls_t, params) -> (k,)`."""
+    stage constraints `shared_constraints(states_t, controls_t, params) -> (k,)`.
+
+    `param_spec` declares what the params look like: a shape tuple (one array, e.g.
+    `(2, 2)`), an example pytree (arrays or `jax.ShapeDtypeStruct`s) or an
+    `AbstractParamSpec`. `solve_game` / `solve_games` then refuse params of other shapes,
+    also under `jax.jit` (JAX would clamp indices and broadcast, and solve another game);
+    `None` (default): params are not checked beyond what the stage functions accept."""
 
     players: tuple[Player, ...]
     horizon: int = eqx.field(static=True)
     shared_constraints: Callable | None = None
+    param_spec: AbstractParamSpec | None = eqx.field(default=None, converter=as_param_spec)
 
     def __check_init__(self):
         if len(self.players) == 0:

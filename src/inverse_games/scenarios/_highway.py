@@ -84,7 +84,7 @@ class Highway(AbstractScenario):
                 control_bounds=controls,
             ),
         )
-        return TrajectoryGame(players=players, horizon=self.horizon)
+        return TrajectoryGame(players=players, horizon=self.horizon, param_spec=(2,))
 
     def sample_episode(self, *, key: PRNGKeyArray) -> tuple[Array, Array]:
         k1, k2, k3 = jax.random.split(key, 3)

@@ -294,7 +294,9 @@ class Intersection(AbstractScenario):
             for i in range(2)
         )
         shared = _Separation(self) if self.collision == "hard" else None
-        return TrajectoryGame(players=players, horizon=self.horizon, shared_constraints=shared)
+        return TrajectoryGame(
+            players=players, horizon=self.horizon, shared_constraints=shared, param_spec=(2, 2)
+        )
 
 
 class _GoalCost(eqx.Module):
