@@ -8,8 +8,9 @@ Writes bench/results/evaluate.json with
 - rmle_step_ms: the same for one R-MLE step (up to 10 projected-gradient steps through
   the solver, then the plan solve).
 - bmap_step_ms: the same for B-MAP (sampling, clustering, ordinary solve), for scale.
-- study_1500_min: wall minutes of `inverse-games evaluate --trials 1500` (all six
-  planners, `--workers 2`), read from the study folder (`study.json` sums the wall time
+- study_1500_min: wall minutes of `inverse-games evaluate --trials 1500` (the paper's six
+  planners and B-PinE+paper, the paper's B-PinE beside the library's default, `--workers
+  2`), read from the study folder (`study.json` sums the wall time
   over resumed sessions); the study is run first if the folder has none. For a smaller
   study folder (`--study`), `study_min` with `study_trials` and
   `study_1500_min_extrapolated` (linear in the trials) instead.
@@ -20,7 +21,9 @@ Writes bench/results/evaluate.json with
   trials): `{"trials", "screened", "planners": {name: {"rate", "ci", "trials"}},
   "paired_p": {name: p against B-PinE}, "paired": {name: the whole comparison}}`; and
   `s1_exact`, the same for the exact-belief planner on the first `--exact-trials` S1
-  trials of the same screening (bench/configs/s1_exact.toml).
+  trials of the same screening (bench/configs/s1_exact.toml). Planners run later on the
+  same screening and chunks pair with these trial by trial: bench/s1_combined.py joins
+  their folders into `s1_study` and docs/s1_study_table.md.
 
 `--run` (a run folder or `pretrained:<name>`, default `pretrained:intersection`) is the
 belief of the step timings and of every study run by this call; it is recorded as `run`
@@ -33,7 +36,7 @@ summary; no compilation cache) as measured: `tar xzf bench/results/s1_study_stat
 the exact study reuses its screening.
 
 Usage: python bench/evaluate.py [--study DIR] [--workers 2] [--skip-study]
-       [--s1 DIR] [--exact-trials 120] [--run RUN]
+       [--s1 DIR] [--exact-trials 100] [--run RUN]
 """
 
 from __future__ import annotations
@@ -112,6 +115,8 @@ def study(folder: Path, run: str, workers: int, skip: bool) -> dict:
             run,
             "--trials",
             "1500",
+            "--planners",  # the paper's six, and the paper's B-PinE beside the default
+            "GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP,B-PinE+paper",
             "--workers",
             str(workers),
             "--out",
@@ -205,7 +210,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--skip-study", action="store_true")
     parser.add_argument("--s1", type=Path, default=None, help="S1 study folder (run if new)")
-    parser.add_argument("--exact-trials", type=int, default=120, help="0: no exact study")
+    parser.add_argument("--exact-trials", type=int, default=100, help="0: no exact study")
     parser.add_argument("--s1-trials", type=int, default=400)
     parser.add_argument("--run", default="pretrained:intersection")
     args = parser.parse_args()

@@ -187,6 +187,23 @@ def test_resuming_with_another_config_is_refused(
     assert (out / "study.json").read_bytes() == before  # nothing was touched
 
 
+def test_a_study_made_before_a_setting_existed_resumes_with_its_old_value(
+    run, reference, tmp_path, monkeypatch
+):
+    """A study folder whose settings lack a B-PinE setting added later (it ran B-PinE
+    without cluster merging) resumes with that setting's old value, not with the new
+    default, which would be another planner."""
+    out = _copy(reference, tmp_path)
+    info = json.loads((out / "study.json").read_text())
+    del info["settings"]["config"]["merge_distance"]
+    (out / "study.json").write_text(json.dumps(info))
+    _spy(monkeypatch, forbid=True)
+    with pytest.raises(StudyError, match=r"merge_distance: 0\.0 -> 0\.1"):
+        run_study(run, out, CONFIG, progress=False)
+    old = StudyConfig(**{**BASE, "merge_distance": 0.0})
+    assert run_study(run, out, old, progress=False) == reference[1]
+
+
 def test_resuming_with_another_model_is_refused(run, reference, tmp_path, monkeypatch):
     out = _copy(reference, tmp_path)
     info = {**run.info, "model": {**run.info["model"], "sha256": "0" * 64}}
@@ -253,6 +270,8 @@ def test_a_missing_run_folder_gives_a_clear_run_error(tmp_path):
         ({"study": {"branching_time": 2.5}}, "[study] branching_time: must be a string"),
         ({"study": {"hedge_memory": 1.0}}, "[study] hedge_memory: must be a number in [0, 1)"),
         ({"study": {"hedge_memory": "0.9"}}, "[study] hedge_memory: must be a number"),
+        ({"study": {"merge_distance": -0.1}}, "[study] merge_distance: must be a number >= 0"),
+        ({"study": {"risk_aversion": -1}}, "[study] risk_aversion: must be a number >= 0"),
         ({"study": {}, "train": {}}, "unknown table(s) ['train']"),
     ],
 )
@@ -417,6 +436,8 @@ def test_planner_names_and_b_pine_variants():
     assert bpine_settings(config, ()) == {
         "branching_time": "divergence",
         "hedge_memory": 0.9,
+        "risk_aversion": 0.0,
+        "merge_distance": 0.1,
         "representative": "mean",
         "camera": False,
     }
@@ -424,9 +445,13 @@ def test_planner_names_and_b_pine_variants():
     assert bpine_settings(config, ("paper", "medoid")) == {
         "branching_time": "horizon",
         "hedge_memory": 0.0,
+        "risk_aversion": 0.0,
+        "merge_distance": 0.0,
         "representative": "medoid",
         "camera": False,
     }
+    assert bpine_settings(config, ("nomerge",))["merge_distance"] == 0.0
+    assert bpine_settings(config, ("risk",))["risk_aversion"] > 0
     assert bpine_settings(config, ("camera",))["camera"] is True
     for name, words in [
         ("B-PinE+fast", "unknown option"),

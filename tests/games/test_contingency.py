@@ -26,7 +26,7 @@ from inverse_games.games import (  # noqa: E402
     solve_game,
     solve_games,
 )
-from inverse_games.games._contingency import _reads_only_player0  # noqa: E402
+from inverse_games.games._branches import _reads_only_player0  # noqa: E402
 from inverse_games.scenarios import Intersection  # noqa: E402
 from inverse_games.solver import SemismoothNewton  # noqa: E402
 
@@ -225,6 +225,50 @@ def test_three_hypotheses_on_a_linear_quadratic_game():
     g = jax.jit(jax.grad(weighted))(jnp.asarray(u[0].reshape(-1)), br.controls[1])
     assert np.abs(np.asarray(br.controls[0][0] - base.controls[0][0])).max() > 1e-3
     np.testing.assert_allclose(np.asarray(g), 0.0, atol=1e-9)
+
+
+def _toy_risk_plan(risk):
+    cg = ContingencyGame(TOY_BASE, 3, shared_plan=True)
+    cp = ContingencyParams(weights=TOY_W, params=TOY_GOALS, risk=risk)
+    sol = solve_game(cg.game, cg.initial_state(TOY_X), cp, solver=TIGHT)
+    assert bool(sol.converged)
+    return cg.branches(sol.trajectory)
+
+
+def _entropic_ego_cost(u0, opp_positions, lam):
+    """The ego's risk-sensitive cost written out: its 1-D double-integrator rollout, the
+    toy's stage costs against each branch's opponent positions `(K, T)`, and
+    `sum_t (1 / lam) log sum_k w_k exp(lam c_k,t)` (`scipy`-free, closed form)."""
+    dt, cw, coupling = TOY.dt, TOY.control_weight, TOY.coupling
+    p, v, positions = TOY_X[0], TOY_X[1], []
+    for a in u0:
+        p, v = p + v * dt + 0.5 * a * dt**2, v + a * dt
+        positions.append(p)
+    p = jnp.stack(positions)  # (T,): ego positions at t = 1..T
+    ego_goal = TOY_GOALS[0, 0]
+    c = (p - ego_goal) ** 2 + cw * u0**2 + coupling * (p - opp_positions) ** 2  # (K, T)
+    return jnp.sum(jnp.log(jnp.sum(TOY_W[:, None] * jnp.exp(lam * c), axis=0)) / lam)
+
+
+def test_risk_averse_ego_minimises_its_entropic_risk():
+    """With risk `lambda`, the shared ego plan is a stationary point of the stage-wise
+    entropic risk of its branch costs (the opponents' branch plans fixed), differs from
+    the expected-cost plan, and tends to it as `lambda -> 0`; risk 0 is the expected
+    cost exactly."""
+    expected = _toy_risk_plan(None)
+    np.testing.assert_array_equal(
+        _toy_risk_plan(jnp.asarray(0.0)).controls[0], expected.controls[0]
+    )
+    lam = 5.0
+    br = _toy_risk_plan(jnp.asarray(lam))
+    u0 = br.controls[0][0, :, 0]
+    opp = br.states[1][:, 1:, 0]
+    g = jax.grad(_entropic_ego_cost)(u0, opp, lam)
+    np.testing.assert_allclose(np.asarray(g), 0.0, atol=1e-9)
+    shift = np.abs(np.asarray(u0 - expected.controls[0][0, :, 0])).max()
+    assert shift > 1e-3, f"risk aversion did not change the plan ({shift:.1e})"
+    near = _toy_risk_plan(jnp.asarray(1e-6)).controls[0]
+    np.testing.assert_allclose(near, expected.controls[0], atol=1e-6)
 
 
 def test_contingency_gradients_match_finite_differences():

@@ -343,12 +343,40 @@ def test_static_prior_keeps_one_prior_draw_and_plays_it():
             lambda: BPinE(TOY, blobs(), BeliefSettings(hypotheses=4), min_weight=0.3),
             "got 0.3",
         ),
+        (lambda: BPinE(TOY, blobs(), merge_distance=-0.1), "merge_distance must be >= 0"),
+        (lambda: BPinE(TOY, blobs(), risk_aversion=-1.0), "risk_aversion must be >= 0"),
+        (lambda: BPinE(TOY, blobs(), risk_aversion=float("nan")), "risk_aversion must be"),
     ],
 )
 def test_bad_settings_raise_clear_errors(make, words):
     with pytest.raises(ValueError) as err:
         make()
     assert words in str(err.value)
+
+
+def test_clusters_near_the_heaviest_or_light_are_merged_into_it():
+    """`pruned`: a cluster within `merge_distance` of the heaviest (or lighter than
+    `prune_weight`) hands it its weight and takes its hypothesis; a far, heavy enough
+    one is kept; the weights still sum to one."""
+    hyps = jnp.array(
+        [
+            [[0.0, 0.0], [0.03, 0.04]],  # 0.05 apart: one intent cut in halves
+            [[0.0, 0.0], [0.3, 0.4]],  # 0.5 apart: two intents
+            [[0.0, 0.0], [0.3, 0.4]],  # far, but too light
+        ]
+    )
+    weights = jnp.array([[0.45, 0.55], [0.45, 0.55], [0.99, 0.01]])
+    planner = BPinE(TOY, blobs(), BeliefSettings(hypotheses=2), merge_distance=0.1 / np.sqrt(8))
+    h, w = (np.asarray(a) for a in planner.pruned(hyps, weights))
+    np.testing.assert_allclose(w, [[0.0, 1.0], [0.45, 0.55], [1.0, 0.0]])
+    np.testing.assert_array_equal(h[0], [[0.03, 0.04], [0.03, 0.04]])
+    np.testing.assert_array_equal(h[1], np.asarray(hyps[1]))
+    np.testing.assert_array_equal(h[2], [[0.0, 0.0], [0.0, 0.0]])
+    # merge_distance 0 (the paper's planner) keeps the halves apart.
+    h0, w0 = BPinE(TOY, blobs(), BeliefSettings(hypotheses=2), merge_distance=0.0).pruned(
+        hyps, weights
+    )
+    np.testing.assert_allclose(np.asarray(w0[0]), [0.45, 0.55])
 
 
 def test_valid_settings_at_the_limits_are_accepted():

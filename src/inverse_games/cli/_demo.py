@@ -239,7 +239,8 @@ def _belief_part(config, out: Path) -> None:
     prior_png = plot_learned_prior(config, learned, true, out / "learned_prior.png")
     left_mass = [mode_mass(s, prior, "left turn") for s in samples]
     print(
-        f"  belief (pretrained VAE, epoch {run.best_epoch}): 1000 posterior samples in "
+        f"  belief (pretrained VAE, {run.train_config.method} training): 1000 posterior "
+        f"samples in "
         f"{ms:.2f} ms (no game solve); episode {e} (true goal "
         f"{np.round(windows.truth[mine[0]], 2)}): posterior mass on the left turn "
         + ", ".join(f"{m:.2f}" for m in left_mass)

@@ -9,6 +9,7 @@ closest known one suggested), a value of the wrong type or out of range raises a
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,12 @@ class StudyConfig(eqx.Module):
             or an integer step.
         hedge_memory: B-PinE's `hedge_memory` (0, the paper's planner: cluster shares
             as they are; see `inverse_games.planning.BPinE`).
+        risk_aversion: B-PinE's `risk_aversion` (0, the paper's planner: the expected
+            cost over the hypotheses; `lambda > 0`: their entropic risk, see
+            `inverse_games.planning.BPinE`).
+        merge_distance: B-PinE's `merge_distance` (0.1 of the hidden box's diagonal:
+            clusters that near the heaviest are one hypothesis; 0 keeps them apart, the
+            paper's planner).
         representative: B-PinE's hypothesis goals, `"mean"` (the paper's) or
             `"medoid"` of each cluster (`BeliefSettings.representative`).
         exact_grid, exact_noise: the exact-belief planner's grid (cells per axis per
@@ -62,6 +69,8 @@ class StudyConfig(eqx.Module):
     hypotheses: int = 2
     branching_time: str = "horizon"
     hedge_memory: float = 0.0
+    risk_aversion: float = 0.0
+    merge_distance: float = 0.1
     representative: str = "mean"
     exact_grid: int = 12
     exact_noise: float = 0.01
@@ -92,6 +101,12 @@ class StudyConfig(eqx.Module):
         m = self.hedge_memory
         if isinstance(m, bool) or not isinstance(m, int | float) or not 0 <= m < 1:
             raise ConfigError(f"[study] hedge_memory: must be a number in [0, 1), got {m!r}")
+        r = self.risk_aversion
+        if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r < math.inf:
+            raise ConfigError(f"[study] risk_aversion: must be a number >= 0, got {r!r}")
+        r = self.merge_distance
+        if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r < math.inf:
+            raise ConfigError(f"[study] merge_distance: must be a number >= 0, got {r!r}")
         if self.representative not in ("mean", "medoid"):
             raise ConfigError(
                 f"[study] representative: 'mean' or 'medoid', got {self.representative!r}"
@@ -133,27 +148,6 @@ class StudyConfig(eqx.Module):
 
     @property
     def branching(self) -> int | str:
-        if self.representative not in ("mean", "medoid"):
-            raise ConfigError(
-                f"[study] representative: 'mean' or 'medoid', got {self.representative!r}"
-            )
-        for name in ("exact_noise",):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-                raise ConfigError(f"[study] {name}: must be a positive number, got {v!r}")
-        c = self.collision_threshold
-        if isinstance(c, bool) or not isinstance(c, int | float) or not c >= 0:
-            raise ConfigError(f"[study] collision_threshold: must be >= 0, got {c!r}")
-        ids = self.trial_ids
-        if ids:
-            if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
-                raise ConfigError("[study] trial_ids: must be integers >= 0")
-            if len(set(ids)) != len(ids):
-                raise ConfigError("[study] trial_ids: repeated trials")
-            if self.trials != len(ids):
-                raise ConfigError(
-                    f"[study] trials: {self.trials}, but trial_ids names {len(ids)} trials"
-                )
         tb = self.branching_time
         return int(tb) if tb.isdecimal() else tb
 

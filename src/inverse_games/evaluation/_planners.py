@@ -7,6 +7,10 @@ options, each after a `+`:
 - `+paper`: the paper's planner (full-horizon branching, cluster means, no hedge memory);
 - `+divergence` / `+horizon`: branching when the predicted plans part / at the horizon;
 - `+hedge`: `hedge_memory = 0.9` (a hedge fades instead of vanishing);
+- `+nomerge`: `merge_distance = 0` (clusters near the heaviest are kept apart, as in
+  the paper; the default merges them, see `BPinE.merge_distance`);
+- `+risk`: `risk_aversion = RISK` (the entropic risk over the hypotheses instead of their
+  expected cost);
 - `+medoid` / `+mean`: cluster medoids / means as the hypotheses' goals;
 - `+camera`: B-PinE with the ego's camera (`CameraPerception`): every step's frame and
   its features go to the belief with the window (a run with the image modality).
@@ -33,11 +37,20 @@ from ..simulation import AbstractPlanner
 from ._table import PLANNERS
 
 BPINE_BASES = ("B-PinE", "B-PinE-exact")
+RISK = 30.0  # `+risk`'s risk aversion (1 / cost units)
 OPTIONS = {
-    "paper": {"branching_time": "horizon", "hedge_memory": 0.0, "representative": "mean"},
+    "paper": {
+        "branching_time": "horizon",
+        "hedge_memory": 0.0,
+        "risk_aversion": 0.0,
+        "merge_distance": 0.0,
+        "representative": "mean",
+    },
     "divergence": {"branching_time": "divergence"},
     "horizon": {"branching_time": "horizon"},
     "hedge": {"hedge_memory": 0.9},
+    "risk": {"risk_aversion": RISK},
+    "nomerge": {"merge_distance": 0.0},
     "medoid": {"representative": "medoid"},
     "mean": {"representative": "mean"},
     "camera": {"camera": True},
@@ -67,6 +80,8 @@ def bpine_settings(config, options: tuple[str, ...]) -> dict:
     out = {
         "branching_time": config.branching,
         "hedge_memory": float(config.hedge_memory),
+        "risk_aversion": float(config.risk_aversion),
+        "merge_distance": float(config.merge_distance),
         "representative": config.representative,
         "camera": False,
     }

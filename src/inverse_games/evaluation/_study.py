@@ -47,6 +47,7 @@ from ._summary import markdown_table, summarise
 from ._table import collision_threshold, trial_table
 
 STUDY_FILE = "study.json"
+LEGACY = {"risk_aversion": 0.0, "merge_distance": 0.0}  # settings added later, as before
 VERSION = 1
 
 
@@ -186,7 +187,11 @@ def _check_same(path: Path, old: dict, new: dict) -> None:
     if old.get("run", {}).get("model_sha256") != new["run"]["model_sha256"]:
         before = old.get("run", {}).get("folder")
         diffs.append(f"belief model: run {before} -> {new['run']['folder']}")
-    oc, nc = dict(old.get("config", {})), dict(new["config"])
+    # A setting added since the old study was made had the value that reproduces what
+    # the study did then (B-PinE without cluster merging or risk aversion).
+    legacy = {**StudyConfig().to_dict(), **LEGACY}
+    oc = {**legacy, **old.get("config", {})}
+    nc = {**legacy, **new["config"]}
     for c in (oc, nc):  # the same planners in another order are the same study
         if isinstance(c.get("planners"), list):
             c["planners"] = sorted(c["planners"])

@@ -145,28 +145,34 @@ def _read_model(
     return eqx.tree_at(lambda m: m.log_noise, model, jnp.log(noise))
 
 
-PRETRAINED = ("intersection", "intersection-episodes")
+PRETRAINED = {  # name -> folder in the package
+    "intersection": "intersection-episodes",
+    "intersection-episodes": "intersection-episodes",
+    "intersection-elbo": "intersection",
+}
 
 
 def pretrained(name: str = "intersection") -> TrainedRun:
     """A trained run shipped with the package (model and `run.json` only, no checkpoint).
 
-    `"intersection"`: the default model (`VAEConfig()`, default schedule) trained by
-    `inverse-games train` on the paper's 700-episode intersection dataset
-    (`inverse-games generate --episodes 700 --seed 0`) with
-    bench/configs/vae_intersection.toml (24 epochs); the model of epoch 18, where the
-    validation loss reached its plateau (bench/vae.py's rule; 50 minutes on 2 cores).
-    Its `run.json` (in the package) holds the run's history.
+    `"intersection"` (default; also called `"intersection-episodes"`): the default
+    training (`[train] method = "episodes"`, `VAEConfig()` and `TrainConfig()`) on the
+    paper's 700-episode intersection dataset (`inverse-games generate --episodes 700
+    --seed 0`, default sensor noise 0.01): prior deconvolved from the 517 of 540 training
+    episodes whose closed-loop replays fitted, encoder fitted on windows of 1000 episodes
+    simulated from it; 56 minutes on 2 cores (shared with other jobs). Its figures are in
+    bench/results/vae_episodes.json and docs/belief.md: its prior and posterior sit where
+    the exact ones do.
 
-    `"intersection-episodes"`: the default training (`[train] method = "episodes"`,
-    `VAEConfig()` and `TrainConfig()`) on the same dataset (with its default sensor
-    noise, 0.01): prior deconvolved from the 517 of 540 training episodes whose
-    closed-loop replays fitted, encoder fitted on windows of 1000 episodes simulated
-    from it; 56 minutes on 2 cores (shared with other jobs). Its figures are in
-    bench/results/vae_episodes.json and docs/belief.md.
+    `"intersection-elbo"`: the paper's training (the ELBO through the solver,
+    bench/configs/vae_intersection.toml, 24 epochs) on the same dataset; the model of
+    epoch 18, where the validation loss reached its plateau (bench/vae.py's rule; 50
+    minutes on 2 cores). Right mode mass, but its prior is stretched along the goal
+    box's edges (docs/belief.md). Its `run.json` holds the run's history.
     """
     if name not in PRETRAINED:
         raise ValueError(f"no pretrained run {name!r} (available: {list(PRETRAINED)})")
     from importlib.resources import files
 
-    return load_run(Path(str(files("inverse_games.inference") / "pretrained" / name)))
+    folder = PRETRAINED[name]
+    return load_run(Path(str(files("inverse_games.inference") / "pretrained" / folder)))

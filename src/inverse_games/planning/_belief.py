@@ -83,6 +83,16 @@ class BPinE(AbstractPlanner):
             for an opponent that has gone straight), whose branch is a hard game that
             barely moves the ego's plan; such solves failed and held up the whole batch.
             0 keeps every cluster (the paper's setting).
+        merge_distance: a cluster whose hypothesis lies within this distance of the
+            heaviest one's is merged into it, as a light one is; in units of the
+            hidden box's diagonal (scale-free: 0.1 is 0.097 on the intersection, whose
+            intents are 0.85 apart, and 2 on the highway, 8 apart). Why:
+            k-means always returns `K` clusters, so once the posterior has one mode it
+            is cut into halves a few hundredths apart, which are not different intents;
+            the contingency game over them is a perturbed copy of the ordinary game,
+            whose solves were seen to reach another equilibrium (the ego going first
+            where the opponent, and GT, expect it to yield). Measured on the S1 study's
+            trials: see docs/belief.md. 0 merges none (the paper's planner).
         min_weight: hypothesis weights are floored at this and renormalised: a branch
             of nearly zero weight has a nearly zero cost Hessian after branching.
         hedge_memory: `m` in `[0, 1)`. A hypothesis whose new cluster share is below `m`
@@ -93,6 +103,13 @@ class BPinE(AbstractPlanner):
             cluster empties at once it accelerates just as the opponent goes, which is
             worse than never hedging. 0 (default, the paper's planner) uses the shares
             as they are.
+        risk_aversion: `lambda >= 0` of the contingency game's entropic risk over the
+            hypotheses (`ContingencyParams.risk`, 1 / cost units): every stage's cost is
+            `(1 / lambda) log sum_k w_k exp(lambda c_k,t)` instead of the expected
+            `sum_k w_k c_k,t`. Why: the expected cost gives a hypothesis of weight 0.3
+            only 30% of its collision penalty, so a hedge against the opponent going
+            first is a weak one; risk aversion weighs a branch by how costly it is as
+            well as by its weight. 0 (default, the paper's planner) is the expected cost.
         perception: the ego's camera (`_perception.CameraPerception`): its features of
             every step's frame go to the belief model with the window (a model that
             reads them, `MultiModalVAE`); `None` (default), trajectories only.
@@ -106,8 +123,10 @@ class BPinE(AbstractPlanner):
     )
     divergence_distance: float = 0.05
     prune_weight: float = 0.02
+    merge_distance: float = 0.1
     min_weight: float = 0.01
     hedge_memory: float = 0.0
+    risk_aversion: float = 0.0
     perception: AbstractPerception | None = None
 
     def __check_init__(self):
@@ -130,6 +149,10 @@ class BPinE(AbstractPlanner):
             raise ValueError(f"BPinE: prune_weight must be in [0, 1/K), got {self.prune_weight}")
         if not 0 <= self.hedge_memory < 1:
             raise ValueError(f"BPinE: hedge_memory must be in [0, 1), got {self.hedge_memory}")
+        if not (np.isfinite(self.merge_distance) and self.merge_distance >= 0):
+            raise ValueError(f"BPinE: merge_distance must be >= 0, got {self.merge_distance}")
+        if not (np.isfinite(self.risk_aversion) and self.risk_aversion >= 0):
+            raise ValueError(f"BPinE: risk_aversion must be >= 0, got {self.risk_aversion}")
 
     @property
     def shared_plan(self) -> bool:
@@ -173,10 +196,13 @@ class BPinE(AbstractPlanner):
 
     def pruned(self, hypotheses, weights):
         """`(E, K, d)` hypotheses and `(E, K)` weights with the clusters lighter than
-        `prune_weight` merged into the heaviest."""
+        `prune_weight`, or within `merge_distance` of it, merged into the heaviest."""
         heavy = jnp.argmax(weights, axis=-1)
         best = jnp.take_along_axis(hypotheses, heavy[:, None, None], axis=1)
-        small = weights < self.prune_weight
+        lo, hi = (np.asarray(b, float) for b in self.scenario.hidden_box)
+        radius = self.merge_distance * float(np.linalg.norm(hi - lo))
+        near = jnp.linalg.norm(hypotheses - best, axis=-1) <= radius
+        small = (weights < self.prune_weight) | (near & (self.merge_distance > 0))
         hyps = jnp.where(small[..., None], best, hypotheses)
         moved = jnp.sum(jnp.where(small, weights, 0.0), axis=-1)
         w = jnp.where(small, 0.0, weights)
@@ -187,7 +213,10 @@ class BPinE(AbstractPlanner):
         w = jnp.maximum(weights, self.min_weight)
         w = w / jnp.sum(w, axis=-1, keepdims=True)
         params = jax.vmap(jax.vmap(self.scenario.with_hidden, in_axes=(None, 0)))(known, hypotheses)
-        return ContingencyParams(weights=w, params=params)
+        risk = None  # the expected cost, exactly (the paper's)
+        if self.risk_aversion > 0:
+            risk = jnp.full(w.shape[:-1], self.risk_aversion, w.dtype)
+        return ContingencyParams(weights=w, params=params, risk=risk)
 
     def plan(self, carry, history, *, key):
         del key  # common random numbers: the episode's own keys
