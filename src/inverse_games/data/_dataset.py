@@ -36,7 +36,7 @@ class Dataset:
         self.folder = Path(folder)
         self.manifest = read_manifest(self.folder)
         self.verify = verify
-        if not self.manifest.get("complete", False):
+        if not self.manifest["complete"]:  # a bool: `read_manifest` checks it
             raise DatasetError(
                 f"{self.folder}: incomplete dataset (generation interrupted?); run the same "
                 "generate command again to resume"
@@ -80,7 +80,7 @@ class Dataset:
             "steps": m["steps"],
             "window": m["window"],
             "stride": m.get("stride", 1),
-            "observation_noise": m["observation_noise"],
+            "observation_noise": m.get("observation_noise", 0.0),
             "seed": m["seed"],
             "shards": len(m["shards"]),
             "solve_failures": int(sum(s.get("solve_failures", 0) for s in m["shards"])),

@@ -19,7 +19,6 @@ one `(H, W, 3)` uint8 frame to `(dim,)` features under `jax.vmap`
 
 from __future__ import annotations
 
-import re
 import zipfile
 from pathlib import Path
 
@@ -31,13 +30,14 @@ import numpy as np
 from .._io import atomic_path
 from ._format import DatasetError, read_manifest, sha256, whole_files, write_manifest
 from ._frames import load_frames
+from ._manifest import FEATURE_KEY
 
 REPAIR_FEATURES = "run the same add_features call (or `inverse-games features`) again to repair it"
 
 
 def _key(backbone) -> str:
     name = getattr(backbone, "name", None)
-    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9@._-]+", name)):
+    if not (isinstance(name, str) and FEATURE_KEY.fullmatch(name)):
         raise ValueError(f"a backbone needs a `name` of letters, digits and @._-, got {name!r}")
     dim = getattr(backbone, "dim", None)
     if not (isinstance(dim, int) and dim >= 1):

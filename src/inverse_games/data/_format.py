@@ -3,7 +3,11 @@
     manifest.json   {"format": "inverse-games-dataset", "version": 1, "scenario": {...},
                      "seed", "episodes", "steps", "window", "stride", "chunk",
                      "observation_noise", "val_episodes": [...], "complete": bool,
-                     "shards": [{"file", "episodes": [start, stop], "windows", "sha256"}]}
+                     "library_version", "extra_window_arrays": [...],
+                     "shards": [{"file", "episodes": [start, stop], "windows", "sha256",
+                                 "solve_failures"}],
+                     "frames": {...}, "features": {...} (once added: `_frames`, `_features`)}
+                    read back checked key by key (`_manifest`; unknown keys are refused)
     shard-00000.npz one chunk of episodes, plain `np.savez` arrays (no pickle):
         per episode: episode, states (n, S+1, nx), controls (n, S, nu), params (n, P),
                      failures (n, S), truth (n, d)
@@ -86,6 +90,8 @@ def write_manifest(folder: Path, manifest: dict) -> None:
 
 
 def read_manifest(folder: str | Path) -> dict:
+    """The manifest of a dataset folder, checked key by key (`_manifest.check_manifest`):
+    a missing, unknown (misspelt) or ill-typed key is a `DatasetError` naming it."""
     folder = Path(folder)
     path = folder / MANIFEST
     if not folder.is_dir():
@@ -96,17 +102,9 @@ def read_manifest(folder: str | Path) -> dict:
         manifest = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DatasetError(f"{path}: corrupt manifest ({err})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise DatasetError(f"{path}: not an {FORMAT} manifest")
-    if manifest.get("version") != VERSION:
-        raise DatasetError(
-            f"{path}: format version {manifest.get('version')!r}, this library reads "
-            f"version {VERSION}"
-        )
-    for key in ("scenario", "seed", "episodes", "steps", "window", "shards", "val_episodes"):
-        if key not in manifest:
-            raise DatasetError(f"{path}: manifest lacks {key!r}")
-    return manifest
+    from ._manifest import check_manifest  # it imports this module
+
+    return check_manifest(manifest, path)
 
 
 def load_shard(folder: Path, entry: dict, *, verify: bool = True) -> dict[str, np.ndarray]:

@@ -28,6 +28,7 @@ import numpy as np
 from .._io import atomic_path
 from ..rendering import CUES, Camera, IntersectionRenderer, NuisanceRange, sample_looks
 from ._format import DatasetError, load_shard, read_manifest, sha256, whole_files, write_manifest
+from ._manifest import FRAME_SIZES, NUISANCE_FIELDS
 from ._scenario import scenario_from_config
 
 FRAME_ARRAYS = ("frames", "episode", "look_class", "opponent_kind", "opponent_colour", "ego_colour")
@@ -44,13 +45,16 @@ class FrameConfig(eqx.Module):
     nuisance: NuisanceRange = NuisanceRange()
 
     def __check_init__(self):
-        if not (isinstance(self.size, int) and 16 <= self.size <= 1024):
-            raise ValueError(f"FrameConfig: size must be an integer in 16..1024, got {self.size!r}")
+        low, high = FRAME_SIZES
+        if not (isinstance(self.size, int) and low <= self.size <= high):
+            raise ValueError(
+                f"FrameConfig: size must be an integer in {low}..{high}, got {self.size!r}"
+            )
 
     def to_dict(self) -> dict:
         nuisance = self.nuisance
-        fields = ("brightness", "tint", "camera_shift", "camera_rotation", "texture", "pixel_noise")
-        return {"size": self.size, "nuisance": {f: _plain(getattr(nuisance, f)) for f in fields}}
+        plain = {f: _plain(getattr(nuisance, f)) for f in NUISANCE_FIELDS}
+        return {"size": self.size, "nuisance": plain}
 
 
 def _plain(value):
@@ -173,7 +177,7 @@ def add_frames(
     folder = Path(folder)
     config = FrameConfig() if config is None else config
     manifest = read_manifest(folder)
-    if not manifest.get("complete", False):
+    if not manifest["complete"]:
         raise DatasetError(f"{folder}: incomplete dataset; finish its generation first")
     scenario = scenario_from_config(manifest["scenario"])
     settings = {"renderer": "intersection-pygame", "cue": cue_of(scenario), **config.to_dict()}
