@@ -519,7 +519,9 @@ def test_bpine_with_a_camera_believes_the_frame_from_the_first_step():
     window too (where it would otherwise plan on the prior)."""
     base = blobs()
     model = ReadsFrames(**{f: getattr(base, f) for f in base.__dataclass_fields__})
-    planner = BPinE(TOY, model, SETTINGS, perception=SeesGoal())
+    # No merging: the weighted mean of both halves of the unimodal posterior is the goal
+    # (merged, the hypothesis is the heavier half's mean, about a std/2 off).
+    planner = BPinE(TOY, model, SETTINGS, perception=SeesGoal(), merge_distance=0.0)
     batch = simulate(
         TOY, TOY_X0, TOY_PARAMS, steps=STEPS, planner=planner, key=jax.random.PRNGKey(0)
     )
