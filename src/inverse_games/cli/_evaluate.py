@@ -33,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="comma-separated planners: GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP, B-PinE-exact "
         "(exact belief), or B-PinE variants such as B-PinE+paper, B-PinE+divergence+hedge "
-        "(options: paper, divergence, horizon, hedge, medoid, mean); GT always runs",
+        "(options: paper, divergence, horizon, hedge, risk, nomerge, medoid, mean, camera); "
+        "GT always runs",
     )
     parser.add_argument(
         "--config", default=None, help="TOML or JSON file with a [study] table (StudyConfig)"
