@@ -44,6 +44,7 @@ def _rows(folder: Path) -> list[dict]:
 def combine(base: Path, extras: list[Path], rename: dict[str, str], reference: str):
     rows = [{**r, "planner": rename.get(r["planner"], r["planner"])} for r in _rows(base)]
     gt = {r["trial"]: r for r in rows if r["planner"] == "GT"}
+    seen = {(r["trial"], r["planner"]) for r in rows}
     group = json.loads((base / "group.json").read_text())
     for extra in extras:
         other = json.loads((extra / "group.json").read_text())
@@ -55,8 +56,9 @@ def combine(base: Path, extras: list[Path], rename: dict[str, str], reference: s
                 if (r["min_distance"], r["group"]) != (ref["min_distance"], ref["group"]):
                     raise SystemExit(f"{extra}: GT of trial {r['trial']} differs: other batches")
                 continue
-            if any(q["planner"] == r["planner"] for q in rows if q["trial"] == r["trial"]):
+            if (r["trial"], r["planner"]) in seen:
                 raise SystemExit(f"{extra}: {r['planner']} of trial {r['trial']} twice")
+            seen.add((r["trial"], r["planner"]))
             rows.append(r)
     summary = summarise(rows, threshold=group["threshold"], reference=reference)
     s1 = summary["S1"]

@@ -101,12 +101,10 @@ class StudyConfig(eqx.Module):
         m = self.hedge_memory
         if isinstance(m, bool) or not isinstance(m, int | float) or not 0 <= m < 1:
             raise ConfigError(f"[study] hedge_memory: must be a number in [0, 1), got {m!r}")
-        r = self.risk_aversion
-        if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r < math.inf:
-            raise ConfigError(f"[study] risk_aversion: must be a number >= 0, got {r!r}")
-        r = self.merge_distance
-        if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r < math.inf:
-            raise ConfigError(f"[study] merge_distance: must be a number >= 0, got {r!r}")
+        for name in ("risk_aversion", "merge_distance"):
+            r = getattr(self, name)
+            if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r < math.inf:
+                raise ConfigError(f"[study] {name}: must be a number >= 0, got {r!r}")
         if self.representative not in ("mean", "medoid"):
             raise ConfigError(
                 f"[study] representative: 'mean' or 'medoid', got {self.representative!r}"
