@@ -117,6 +117,8 @@ def study(folder: Path, run: str, workers: int, skip: bool) -> dict:
             "1500",
             "--planners",  # the paper's six, and the paper's B-PinE beside the default
             "GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP,B-PinE+paper",
+            "--threshold",  # the paper's rule on its 1500 trials exactly
+            "from-gt",
             "--workers",
             str(workers),
             "--out",

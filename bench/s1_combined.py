@@ -10,8 +10,16 @@ and writes the combined S1 figures:
   `sources`), each planner paired against `--reference`;
 - docs/s1_study_table.md, the Markdown tables of the joined rows.
 
-GT's rows must agree between the folders (the same trials in the same batches); planners
-of the base folder can be renamed (`--rename OLD=NEW`, e.g. the old default B-PinE).
+GT's rows must agree between the folders (the same trials in the same batches); an extra
+folder may hold only the first chunks of the trials (the exact-belief planner's 100).
+Planners of the base folder can be renamed (`--rename OLD=NEW`, e.g. the old default
+B-PinE), and those of the extra folders (`--rename-extra OLD=NEW`), so that every row
+is named by what the planner is today.
+
+`--more FOLDER` adds trials: a plain study folder (`inverse-games evaluate --config`
+with `trial_ids`, bench/configs/s1_more.toml) of further S1 trials of the same
+randomisation, screened past the base's (`bench/s1_more.py`), run with the base's
+collision threshold; its trials must be new, and its planners are named as they are.
 
 The measured folders: bench/results/s1_study_state.tar.gz (the S1 study) and
 bench/results/s1_merge_state.tar.gz (B-PinE with its default cluster merging, run with
@@ -22,7 +30,7 @@ bench/configs/s1_merge.toml; without the screening, which is the S1 study's): `t
         --rename B-PinE=B-PinE+nomerge --rename B-PinE+hedge=B-PinE+nomerge+hedge ...
 
 Usage: python bench/s1_combined.py BASE EXTRA [EXTRA ...] [--rename B-PinE=B-PinE+nomerge]
-       [--reference B-PinE]
+       [--rename-extra OLD=NEW] [--more FOLDER] [--reference B-PinE]
 """
 
 from __future__ import annotations
@@ -41,16 +49,26 @@ def _rows(folder: Path) -> list[dict]:
     return read_trials_csv(folder / "study" / "trials.csv")
 
 
-def combine(base: Path, extras: list[Path], rename: dict[str, str], reference: str):
+def combine(
+    base: Path,
+    extras: list[Path],
+    rename: dict[str, str],
+    reference: str,
+    more=(),
+    rename_extra: dict[str, str] | None = None,
+):
     rows = [{**r, "planner": rename.get(r["planner"], r["planner"])} for r in _rows(base)]
+    rename_extra = rename_extra or {}
     gt = {r["trial"]: r for r in rows if r["planner"] == "GT"}
     seen = {(r["trial"], r["planner"]) for r in rows}
     group = json.loads((base / "group.json").read_text())
     for extra in extras:
         other = json.loads((extra / "group.json").read_text())
-        if other["trial_ids"] != group["trial_ids"] or other["threshold"] != group["threshold"]:
+        ids = other["trial_ids"]
+        if ids != group["trial_ids"][: len(ids)] or other["threshold"] != group["threshold"]:
             raise SystemExit(f"{extra}: another screening than {base}'s")
         for r in _rows(extra):
+            r = {**r, "planner": rename_extra.get(r["planner"], r["planner"])}
             if r["planner"] == "GT":
                 ref = gt[r["trial"]]
                 if (r["min_distance"], r["group"]) != (ref["min_distance"], ref["group"]):
@@ -60,13 +78,25 @@ def combine(base: Path, extras: list[Path], rename: dict[str, str], reference: s
                 raise SystemExit(f"{extra}: {r['planner']} of trial {r['trial']} twice")
             seen.add((r["trial"], r["planner"]))
             rows.append(r)
-    summary = summarise(rows, threshold=group["threshold"], reference=reference)
+    for folder in more:
+        config = json.loads((folder / "study.json").read_text())["settings"]["config"]
+        if config["collision_threshold"] != group["threshold"]:
+            raise SystemExit(f"{folder}: run with another collision threshold than {base}'s")
+        added = read_trials_csv(folder / "trials.csv")
+        if {r["trial"] for r in added} & set(gt):
+            raise SystemExit(f"{folder}: holds trials of {base}")
+        rows += added
+    source = f"the smallest GT minimum distance of all {group['screened']} screened trials"
+    summary = summarise(
+        rows, threshold=group["threshold"], reference=reference, threshold_source=source
+    )
     s1 = summary["S1"]
     out = {
         "trials": s1["GT"]["trials"],
         "reference": reference,
-        "sources": [str(base)] + [str(e) for e in extras],
+        "sources": [str(base)] + [str(e) for e in extras] + [str(m) for m in more],
         "renamed": rename,
+        "renamed_extra": rename_extra,
         "planners": {
             p: {k: s[k] for k in ("rate", "ci", "trials", "collisions")} for p, s in s1.items()
         },
@@ -83,9 +113,12 @@ def main() -> None:
     parser.add_argument("extras", type=Path, nargs="+")
     parser.add_argument("--rename", action="append", default=[])
     parser.add_argument("--reference", default="B-PinE")
+    parser.add_argument("--rename-extra", action="append", default=[])
+    parser.add_argument("--more", type=Path, action="append", default=[])
     args = parser.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
-    s1, table = combine(args.base, args.extras, rename, args.reference)
+    extra = dict(r.split("=", 1) for r in args.rename_extra)
+    s1, table = combine(args.base, args.extras, rename, args.reference, args.more, extra)
     path = HERE / "results" / "evaluate.json"
     results = json.loads(path.read_text()) if path.is_file() else {}
     results["s1_study"] = {**results.get("s1_study", {}), **s1}
@@ -97,9 +130,12 @@ def main() -> None:
         f"Joined from {', '.join(s1['sources'])} (`python bench/s1_combined.py`); "
         f"paired against {args.reference}; "
         + (
-            "rows of the first folder renamed: "
-            + ", ".join(f"{a} as {b}" for a, b in rename.items())
-            if rename
+            "rows renamed: "
+            + ", ".join(
+                [f"{a} of the first folder as {b}" for a, b in rename.items()]
+                + [f"{a} of the others as {b}" for a, b in extra.items()]
+            )
+            if rename or extra
             else "no rows renamed"
         )
         + ".\n\n"

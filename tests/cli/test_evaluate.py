@@ -55,3 +55,24 @@ def test_evaluate_config_typo_suggests_the_key(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert code == 2 and "did you mean 'trials'" in err
+
+
+def test_evaluate_help_lists_every_b_pine_option(capsys):
+    from inverse_games.evaluation._planners import OPTIONS
+
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    listed = text.split("(options:")[1].split(")")[0]
+    assert sorted(o.strip() for o in listed.split(",")) == sorted(OPTIONS)
+
+
+def test_evaluate_threshold_option():
+    from inverse_games.cli._evaluate import _threshold
+
+    assert _threshold("from-gt") == {"threshold": "from-gt", "collision_threshold": 0.0}
+    assert _threshold("reference") == {"threshold": "reference", "collision_threshold": 0.0}
+    assert _threshold("0.09") == {"collision_threshold": 0.09}
+    for bad in ("-1", "nan", "own", "0"):
+        with pytest.raises(ValueError, match="--threshold must be 'reference', 'from-gt' or a"):
+            _threshold(bad)

@@ -122,7 +122,7 @@ def test_markdown_table_contains_the_numbers():
     assert "100.00% [72.25%, 100.00%] (10)" in s1
     s2 = next(line for line in lines if line.startswith("| S2 | 0"))
     assert "25.00% [4.56%, 69.94%] (4)" in s2 and s2.endswith("| – |")
-    assert "minimum distance < 0.1," in text
+    assert "minimum distance < 0.1: the smallest GT minimum distance of these 16 trials;" in text
     dist = next(line for line in lines if line.startswith("| S1 | B-MAP |"))
     cells = [c.strip() for c in dist.strip("|").split("|")]
     assert cells[2:6] == ["0.115", "0.0635", "5.5", "9.55"]

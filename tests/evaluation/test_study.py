@@ -39,7 +39,16 @@ from inverse_games.inference import (  # noqa: E402
     pretrained,
 )
 
-BASE = {"trials": 3, "chunk": 2, "steps": 20, "planners": ("GT", "B-MAP"), "samples": 50}
+# `threshold="from-gt"`: the paper's rule on the study's own trials, which the summary
+# checks recompute (the stored reference threshold is tested on its own below).
+BASE = {
+    "trials": 3,
+    "chunk": 2,
+    "steps": 20,
+    "planners": ("GT", "B-MAP"),
+    "samples": 50,
+    "threshold": "from-gt",
+}
 CONFIG = StudyConfig(**BASE)
 REAL_RUN_CHUNK = _study.run_chunk
 
@@ -272,6 +281,7 @@ def test_a_missing_run_folder_gives_a_clear_run_error(tmp_path):
         ({"study": {"hedge_memory": "0.9"}}, "[study] hedge_memory: must be a number"),
         ({"study": {"merge_distance": -0.1}}, "[study] merge_distance: must be a number >= 0"),
         ({"study": {"risk_aversion": -1}}, "[study] risk_aversion: must be a number >= 0"),
+        ({"study": {"equilibria": "best"}}, "[study] equilibria: 'tracked' or 'observed'"),
         ({"study": {}, "train": {}}, "unknown table(s) ['train']"),
     ],
 )
@@ -384,6 +394,40 @@ def test_summary_with_collisions_matches_the_trial_table(reference, tmp_path):
     assert sum(summary[g]["B-MAP"]["collisions"] for g in summary) == 2
 
 
+def test_default_threshold_is_the_scenarios_reference_and_summary_names_it(reference, tmp_path):
+    from inverse_games.scenarios import Intersection
+    from inverse_games.scenarios._intersection import REFERENCE_THRESHOLD
+
+    config = StudyConfig(**{**BASE, "threshold": "reference"})
+    resolved, words = _study._resolve_threshold(Intersection(), config, None)
+    assert resolved.collision_threshold == REFERENCE_THRESHOLD and "6950" in words
+    # Another geometry has no stored threshold: the study's own GT runs decide.
+    other, none = _study._resolve_threshold(Intersection(vehicle_radius=0.1), config, None)
+    assert other.collision_threshold == 0.0 and none is None
+    given, source = _study._resolve_threshold(Intersection(), CONFIG, "my screening")
+    assert given.collision_threshold == 0.0 and source is None  # "from-gt" asked for
+    # A study folder with the resolved setting: its rows are counted with the reference
+    # threshold, and summary.json and table.md say where it comes from.
+    out = _copy(reference, tmp_path)
+    info = json.loads((out / "study.json").read_text())
+    settings = info["settings"]["config"]
+    settings.update(threshold="reference", collision_threshold=REFERENCE_THRESHOLD)
+    info["threshold_source"] = words
+    (out / "study.json").write_text(json.dumps(info))
+    summary = finish_study(out)
+    stats = [s for per in summary.values() for s in per.values()]
+    assert all(s["threshold"] == REFERENCE_THRESHOLD for s in stats)
+    assert all(s["threshold_source"] == words for s in stats)
+    assert words in (out / "table.md").read_text()
+    rows = read_trials_csv(out / "trials.csv")
+    assert all(r["collision"] == (r["min_distance"] < REFERENCE_THRESHOLD) for r in rows)
+    # The study's own rule names its trials.
+    own = json.loads((reference[0] / "summary.json").read_text())
+    assert "this study's 3 trials" in next(iter(own.values()))["GT"]["threshold_source"]
+    with pytest.raises(ConfigError, match="threshold: 'reference' or 'from-gt'"):
+        StudyConfig(threshold="own")
+
+
 def test_chunks_run_gt_first_and_alternate_the_other_planners():
     names = ("GT", "B-PinE", "B-MAP", "R-MLE")
     assert _study._planner_order(names, 0) == names
@@ -439,6 +483,7 @@ def test_planner_names_and_b_pine_variants():
         "risk_aversion": 0.0,
         "merge_distance": 0.1,
         "representative": "mean",
+        "equilibria": "observed",
         "camera": False,
     }
     # Options apply left to right over the study's settings.
@@ -448,9 +493,12 @@ def test_planner_names_and_b_pine_variants():
         "risk_aversion": 0.0,
         "merge_distance": 0.0,
         "representative": "medoid",
+        "equilibria": "tracked",
         "camera": False,
     }
     assert bpine_settings(config, ("nomerge",))["merge_distance"] == 0.0
+    assert bpine_settings(config, ("tracked",))["equilibria"] == "tracked"
+    assert bpine_settings(config, ("observed", "paper"))["equilibria"] == "tracked"
     assert bpine_settings(config, ("risk",))["risk_aversion"] > 0
     assert bpine_settings(config, ("camera",))["camera"] is True
     for name, words in [

@@ -258,6 +258,16 @@ def test_bpine_plays_the_lq_contingency_game_of_its_belief(bpine_batch):
         assert abs(shared - LQ.ego_plan(x, 1.0, [h], [1.0], 0)[0, 0]) > 1e-3
 
 
+def test_observed_equilibria_change_nothing_when_the_equilibrium_is_unique(bpine_batch):
+    """The toy game's equilibrium is unique (linear-quadratic): the braking chain of the
+    default `equilibria="observed"` converges to it too, so the executed controls are the
+    tracked planner's (one solve per step), to the solver's tolerance."""
+    assert BPinE(TOY, blobs(), SETTINGS).equilibria == "observed"
+    tracked = simulate_toy(BPinE(TOY, blobs(), SETTINGS, equilibria="tracked"))
+    np.testing.assert_allclose(bpine_batch.controls, tracked.controls, atol=1e-7)
+    np.testing.assert_allclose(bpine_batch.states, tracked.states, atol=1e-7)
+
+
 def test_bpine_branching_at_zero_plays_the_heaviest_hypothesis_like_bmap(bmap_batch):
     # t_b = 0: independent branches, the executed one is the heaviest's: B-MAP's plan.
     batch = simulate_toy(BPinE(TOY, blobs(), SETTINGS, branching_time=0))

@@ -73,6 +73,9 @@ def test_filter_is_the_prior_times_every_steps_likelihood():
     got = np.asarray(carry.log_weights[0])
     top = reference > reference.max() - 30  # where the weights are not negligible
     assert np.allclose(got[top], reference[top], atol=1e-6)
+    # The points the filter dropped (`prune_nats`, 25) are negligible in the reference too.
+    dropped = np.isneginf(got)
+    assert dropped.any() and np.all(reference[dropped] < reference.max() - 25)
     w = np.exp(got)
     mean = np.sum(w * np.asarray(grid.points)[:, 0])
     assert abs(mean - truth) < 0.05 and w[np.asarray(grid.points)[:, 0] < 0].sum() < 1e-6

@@ -32,8 +32,14 @@ def planning_part(out: Path, trials: int, steps: int = DEMO_STEPS) -> None:
         f"pretrained VAE into {folder}"
     )
     t0 = time.perf_counter()
-    run_study(run, folder, config, progress=False)
-    print((folder / "table.md").read_text().split("\n\n")[1])
+    summary = run_study(run, folder, config, progress=False)
+    head, table = (folder / "table.md").read_text().split("\n\n")[:2]
+    print(f"  {head}\n{table}")  # the header names the threshold and where it comes from
+    if "S1" not in summary:  # the rare group the belief matters most in: say it is absent
+        print(
+            f"  no S1 trial (opponent turns left and passes first) among these {trials}; "
+            "S1 is about 5% of trials: `inverse-games evaluate --group S1` studies it"
+        )
     print(f"  study done in {time.perf_counter() - t0:.0f} s; wrote {folder}/table.md, figures/")
 
     # B-PinE along a left-turn trial, and its branches at a few steps.

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import os
 from pathlib import Path
 
@@ -33,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="comma-separated planners: GT,B-PinE,B-MAP,R-MLE,BP-MLE,St-BP, B-PinE-exact "
         "(exact belief), or B-PinE variants such as B-PinE+paper, B-PinE+divergence+hedge "
-        "(options: paper, divergence, horizon, hedge, risk, nomerge, medoid, mean, camera); "
+        "(options: paper, divergence, horizon, hedge, risk, nomerge, medoid, mean, "
+        "observed, tracked, camera); "
         "GT always runs",
     )
     parser.add_argument(
@@ -61,7 +64,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--group-trials", type=int, default=400, help="trials of --group to collect (400)"
     )
+    parser.add_argument(
+        "--threshold",
+        default=None,
+        help="collision threshold: 'reference' (default: the paper's rule measured once on "
+        "thousands of trials, stored with the scenario), 'from-gt' (the smallest GT minimum "
+        "distance of this study's own trials: the paper's rule exactly, for a large "
+        "study), or a distance",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _threshold(text: str) -> dict:
+    """`--threshold`'s StudyConfig fields."""
+    if text in ("reference", "from-gt"):
+        return {"threshold": text, "collision_threshold": 0.0}
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(
+            f"--threshold must be 'reference', 'from-gt' or a positive distance, got {text!r}"
+        )
+    return {"collision_threshold": value}
 
 
 def load_belief_run(spec: str):
@@ -96,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
         steps=args.steps,
         planners=planners,
     )
+    if args.threshold is not None:
+        config = dataclasses.replace(config, **_threshold(args.threshold))
     if args.group is not None and args.group not in ("S1", "S2", "S3"):
         raise ValueError(f"--group must be S1, S2 or S3, got {args.group!r}")
     if args.group_trials < 1:

@@ -47,6 +47,10 @@ class StudyConfig(eqx.Module):
         merge_distance: B-PinE's `merge_distance` (0.1 of the hidden box's diagonal:
             clusters that near the heaviest are one hypothesis; 0 keeps them apart, the
             paper's planner).
+        equilibria: B-PinE's `equilibria`, `"observed"` (default: also a chain of
+            solves restarted with the ego braking, and the solution whose prediction fits
+            the others' observed motion executed) or `"tracked"` (the paper's: the
+            equilibrium reached from the warm start).
         representative: B-PinE's hypothesis goals, `"mean"` (the paper's) or
             `"medoid"` of each cluster (`BeliefSettings.representative`).
         exact_grid, exact_noise: the exact-belief planner's grid (cells per axis per
@@ -54,9 +58,14 @@ class StudyConfig(eqx.Module):
         trial_ids: the trials to run, by index of the randomisation (empty: trials
             `0 .. trials - 1`); `trials` must then be their number. A group study
             (`run_group_study`) sets them to the trials its screening found.
-        collision_threshold: the collision threshold (length units); 0 takes the
-            smallest GT minimum distance of the study's own trials (the paper's rule;
-            a group study passes the one of all the trials it screened).
+        collision_threshold: the collision threshold (length units); 0 leaves it to
+            `threshold` (a group study passes the one of all the trials it screened).
+        threshold: with `collision_threshold = 0`: `"reference"` (default) the
+            scenario's `reference_threshold`, the paper's rule measured once on
+            thousands of trials (where a scenario stores none, the study's own, as
+            `"from-gt"`); `"from-gt"` the smallest GT minimum distance of the study's
+            own trials (the paper's rule exactly, for a large study: on a few trials it
+            moves with them).
         mle_steps: gradient steps per simulation step of R-MLE and BP-MLE (10).
         steps: simulation steps per trial (0: the scenario's `episode_steps`, 76).
     """
@@ -72,12 +81,14 @@ class StudyConfig(eqx.Module):
     risk_aversion: float = 0.0
     merge_distance: float = 0.1
     representative: str = "mean"
+    equilibria: str = "observed"
     exact_grid: int = 12
     exact_noise: float = 0.01
     mle_steps: int = 10
     steps: int = 0
     trial_ids: tuple[int, ...] = ()
     collision_threshold: float = 0.0
+    threshold: str = "reference"
 
     def __check_init__(self):
         for name in ("trials", "chunk", "samples", "hypotheses", "mle_steps", "exact_grid"):
@@ -105,6 +116,10 @@ class StudyConfig(eqx.Module):
             r = getattr(self, name)
             if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r < math.inf:
                 raise ConfigError(f"[study] {name}: must be a number >= 0, got {r!r}")
+        if self.equilibria not in ("tracked", "observed"):
+            raise ConfigError(
+                f"[study] equilibria: 'tracked' or 'observed', got {self.equilibria!r}"
+            )
         if self.representative not in ("mean", "medoid"):
             raise ConfigError(
                 f"[study] representative: 'mean' or 'medoid', got {self.representative!r}"
@@ -116,6 +131,10 @@ class StudyConfig(eqx.Module):
         c = self.collision_threshold
         if isinstance(c, bool) or not isinstance(c, int | float) or not c >= 0:
             raise ConfigError(f"[study] collision_threshold: must be >= 0, got {c!r}")
+        if self.threshold not in ("reference", "from-gt"):
+            raise ConfigError(
+                f"[study] threshold: 'reference' or 'from-gt', got {self.threshold!r}"
+            )
         ids = self.trial_ids
         if ids:
             if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):

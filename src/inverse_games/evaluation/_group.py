@@ -199,8 +199,15 @@ def run_group_study(
     chosen = dataclasses.replace(
         config, trials=len(ids), trial_ids=ids, collision_threshold=screened["threshold"]
     )
+    source = f"the smallest GT minimum distance of all {screened['screened']} screened trials"
     summary = run_study(
-        run, out / "study", chosen, workers=workers, ray_address=ray_address, progress=progress
+        run,
+        out / "study",
+        chosen,
+        workers=workers,
+        ray_address=ray_address,
+        progress=progress,
+        threshold_source=source,
     )
     rows = read_trials_csv(out / "study" / "trials.csv")
     moved = sorted(

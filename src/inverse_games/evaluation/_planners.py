@@ -12,6 +12,8 @@ options, each after a `+`:
 - `+risk`: `risk_aversion = RISK` (the entropic risk over the hypotheses instead of their
   expected cost);
 - `+medoid` / `+mean`: cluster medoids / means as the hypotheses' goals;
+- `+observed` / `+tracked`: the equilibrium the others' observed motion fits / the one
+  tracked from the warm start (`BPinE.equilibria`);
 - `+camera`: B-PinE with the ego's camera (`CameraPerception`): every step's frame and
   its features go to the belief with the window (a run with the image modality).
 
@@ -45,6 +47,7 @@ OPTIONS = {
         "risk_aversion": 0.0,
         "merge_distance": 0.0,
         "representative": "mean",
+        "equilibria": "tracked",
     },
     "divergence": {"branching_time": "divergence"},
     "horizon": {"branching_time": "horizon"},
@@ -53,6 +56,8 @@ OPTIONS = {
     "nomerge": {"merge_distance": 0.0},
     "medoid": {"representative": "medoid"},
     "mean": {"representative": "mean"},
+    "observed": {"equilibria": "observed"},
+    "tracked": {"equilibria": "tracked"},
     "camera": {"camera": True},
 }
 
@@ -83,6 +88,7 @@ def bpine_settings(config, options: tuple[str, ...]) -> dict:
         "risk_aversion": float(config.risk_aversion),
         "merge_distance": float(config.merge_distance),
         "representative": config.representative,
+        "equilibria": config.equilibria,
         "camera": False,
     }
     for option in options:

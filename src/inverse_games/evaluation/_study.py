@@ -21,6 +21,7 @@ study resumes: finished chunk files are verified by checksum and kept.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -47,7 +48,13 @@ from ._summary import markdown_table, summarise
 from ._table import collision_threshold, trial_table
 
 STUDY_FILE = "study.json"
-LEGACY = {"risk_aversion": 0.0, "merge_distance": 0.0}  # settings added later, as before
+# Settings added later, with the values studies made before them had.
+LEGACY = {
+    "risk_aversion": 0.0,
+    "merge_distance": 0.0,
+    "equilibria": "tracked",
+    "threshold": "from-gt",
+}
 VERSION = 1
 
 
@@ -195,6 +202,8 @@ def _check_same(path: Path, old: dict, new: dict) -> None:
     for c in (oc, nc):  # the same planners in another order are the same study
         if isinstance(c.get("planners"), list):
             c["planners"] = sorted(c["planners"])
+        if c.get("collision_threshold"):  # a threshold given: how else to get one is moot
+            c["threshold"] = None
     for key in sorted(set(oc) | set(nc)):
         if oc.get(key) != nc.get(key):
             diffs.append(f"{key}: {oc.get(key)!r} -> {nc.get(key)!r}")
@@ -214,6 +223,7 @@ def run_study(
     ray_address: str | None = None,
     progress: bool = True,
     compilation_cache: bool = True,
+    threshold_source: str | None = None,
 ) -> dict:
     """Run (or resume) the study of `run`'s belief model in folder `out`.
 
@@ -232,6 +242,8 @@ def run_study(
             another one compiled, and a resumed study compiles nothing again (a worker
             pays about 4 minutes of compilation on its first chunk on 2 cores). The
             cached programs are the same programs: results do not change.
+        threshold_source: where a given `config.collision_threshold` comes from, in
+            words (kept in `study.json` and `summary.json`).
 
     Returns:
         The summary (`summarise` of all rows), also written to `summary.json`.
@@ -246,6 +258,7 @@ def run_study(
             f"intersection trials only ({err})"
         ) from None
     make_planners(scenario, run.model, config)  # settings the planners refuse: before any file
+    config, threshold_source = _resolve_threshold(scenario, config, threshold_source)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     settings = _settings(run, config)
@@ -254,6 +267,8 @@ def run_study(
         info = {"settings": settings, "chunks": {}}
     else:
         _check_same(out / STUDY_FILE, info["settings"], settings)
+    if threshold_source is not None:
+        info["threshold_source"] = threshold_source
     n_chunks = -(-config.trials // config.chunk)
     done = {}
     for key, entry in info["chunks"].items():
@@ -312,16 +327,34 @@ def finish_study(out: str | Path) -> dict:
         if not path.is_file() or _sha256(path) != entry["sha256"]:
             raise StudyError(f"{path}: missing or changed since it was written; run the study")
         rows.extend(read_trials_csv(path))
-    threshold = config.collision_threshold or collision_threshold(rows)
+    source = info.get("threshold_source")
+    if config.collision_threshold:
+        threshold = config.collision_threshold
+    else:
+        threshold = collision_threshold(rows)
+        n_gt = sum(r["planner"] == "GT" for r in rows)
+        source = f"the smallest GT minimum distance of this study's {n_gt} trials"
     for row in rows:
         row["collision"] = bool(row["min_distance"] < threshold)
     write_trials_csv(out / "trials.csv", rows)
-    summary = summarise(rows, threshold=threshold)
+    summary = summarise(rows, threshold=threshold, threshold_source=source)
     _write_json(out / "summary.json", summary)
     with atomic_path(out / "table.md") as tmp:
         tmp.write_text(markdown_table(summary))
     plot_study(rows, summary, out / "figures")
     return summary
+
+
+def _resolve_threshold(scenario, config: StudyConfig, source: str | None):
+    """The config with `threshold = "reference"` replaced by the scenario's stored
+    threshold (`collision_threshold` set), and its source in words."""
+    if config.collision_threshold:
+        return config, source or "given"
+    reference = scenario.reference_threshold if config.threshold == "reference" else None
+    if reference is None:
+        return config, None  # the study's own GT runs decide, when they are all done
+    value, words = reference
+    return dataclasses.replace(config, collision_threshold=float(value)), words
 
 
 def _write_json(path: Path, data) -> None:

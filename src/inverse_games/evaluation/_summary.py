@@ -28,6 +28,7 @@ def summarise(
     gt: str = "GT",
     confidence: float = 0.95,
     reference: str = "B-PinE",
+    threshold_source: str | None = None,
 ) -> Summary:
     """Statistics per group and planner of a trial table (`trial_table`, `read_trials_csv`).
 
@@ -42,6 +43,9 @@ def summarise(
         gt: the ground-truth planner's name.
         confidence: level of the collision rates' Wilson intervals.
         reference: the planner every other is compared with trial by trial.
+        threshold_source: where `threshold` comes from, in words (stored with every
+            group's statistics as `threshold_source`); default: the smallest GT minimum
+            distance of these rows when `threshold` is `None`, "given" otherwise.
 
     Returns:
         `{group: {planner: stats}}`, groups sorted (S1, S2, S3), planners in the paper's
@@ -77,7 +81,11 @@ def summarise(
         raise ValueError(f"summarise: the trial table lacks the columns {missing}")
     if threshold is None:
         threshold = collision_threshold(rows, gt=gt)
+        n_gt = sum(str(r["planner"]) == gt for r in rows)
+        own = f"the smallest {gt} minimum distance of these {n_gt} trials"
+        threshold_source = threshold_source or own
     threshold = float(threshold)
+    threshold_source = threshold_source or "given"
     summary: Summary = {}
     for group in group_order([str(r["group"]) for r in rows]):
         in_group = [r for r in rows if str(r["group"]) == group]
@@ -86,7 +94,10 @@ def summarise(
         for planner in planner_order([str(r["planner"]) for r in in_group]):
             sel = [r for r in in_group if str(r["planner"]) == planner]
             by_planner[planner] = sel
-            summary[group][planner] = _stats(sel, threshold, confidence)
+            summary[group][planner] = {
+                **_stats(sel, threshold, confidence),
+                "threshold_source": threshold_source,
+            }
         if reference in by_planner:
             ref = {
                 int(r["trial"]): float(r["min_distance"]) < threshold for r in by_planner[reference]
@@ -160,8 +171,9 @@ def markdown_table(summary: Summary) -> str:
     if any_stats is None:
         raise ValueError("markdown_table: the summary is empty")
     thr, conf = any_stats["threshold"], any_stats["confidence"]
+    source = any_stats.get("threshold_source", "the smallest over all GT trials")
     out = [
-        f"Collision rate (minimum distance < {thr:.4g}, the smallest over all GT trials; "
+        f"Collision rate (minimum distance < {thr:.4g}: {source}; "
         f"Wilson {100 * conf:g}% interval; trials)",
         "",
         "| group | " + " | ".join(planners) + " |",

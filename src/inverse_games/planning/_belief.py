@@ -31,12 +31,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int, PyTree
+from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from ..games import ContingencyGame, ContingencyParams, solve_games
 from ..scenarios import AbstractScenario, flat_params
 from ..simulation import AbstractPlanner, Belief, Plan
 from ._clusters import BeliefSettings, _cluster
+from ._equilibria import alternative_starts, select
 from ._perception import AbstractPerception
 
 
@@ -44,7 +45,9 @@ class BeliefCarry(eqx.Module):
     """Carry of the belief planners: the episodes' flat known parameters `(E, P)`, the
     warm start `(E, n_z)`, the last hypotheses `(E, K, d)` and their weights `(E, K)`
     (before the `min_weight` floor; zeros before the first step), branching times `(E,)`
-    and the episodes' sampling keys `(E, ...)` (common random numbers)."""
+    and the episodes' sampling keys `(E, ...)` (common random numbers); with
+    `equilibria="observed"`, the alternative chain's warm start `(E, n_z)` and whether it
+    restarts from braking `(E,)` (`_equilibria`)."""
 
     known: Float[Array, "E P"]
     warm: Float[Array, "E n_z"]
@@ -53,6 +56,8 @@ class BeliefCarry(eqx.Module):
     branching: Int[Array, " E"]
     keys: Array
     looks: PyTree = None
+    warm_alt: Float[Array, "E n_z"] | None = None
+    restart_alt: Bool[Array, " E"] | None = None
 
 
 def _initial_hypotheses(scenario, n_ep, k, dtype):
@@ -110,6 +115,14 @@ class BPinE(AbstractPlanner):
             only 30% of its collision penalty, so a hedge against the opponent going
             first is a weak one; risk aversion weighs a branch by how costly it is as
             well as by its weight. 0 (default, the paper's planner) is the expected cost.
+        equilibria: `"observed"` (default): a second chain of solves, restarted with
+            the ego braking, and each step the solution whose prediction of the other
+            players' next step fits their observed motion is executed (`_equilibria`).
+            Why: in S1 the ego's and the opponent's solves reached different equilibria
+            of the crossing (both going first); on the S1 study's trials this cut
+            B-PinE's collisions by about two thirds (docs/belief.md). `"tracked"` (the
+            paper's planner): the equilibrium reached from the warm start is executed,
+            one solve per step.
         perception: the ego's camera (`_perception.CameraPerception`): its features of
             every step's frame go to the belief model with the window (a model that
             reads them, `MultiModalVAE`); `None` (default), trajectories only.
@@ -127,6 +140,7 @@ class BPinE(AbstractPlanner):
     min_weight: float = 0.01
     hedge_memory: float = 0.0
     risk_aversion: float = 0.0
+    equilibria: Literal["tracked", "observed"] = eqx.field(default="observed", static=True)
     perception: AbstractPerception | None = None
 
     def __check_init__(self):
@@ -153,6 +167,10 @@ class BPinE(AbstractPlanner):
             raise ValueError(f"BPinE: merge_distance must be >= 0, got {self.merge_distance}")
         if not (np.isfinite(self.risk_aversion) and self.risk_aversion >= 0):
             raise ValueError(f"BPinE: risk_aversion must be >= 0, got {self.risk_aversion}")
+        if self.equilibria not in ("tracked", "observed"):
+            raise ValueError(
+                f"BPinE: equilibria must be 'tracked' or 'observed', got {self.equilibria!r}"
+            )
 
     @property
     def shared_plan(self) -> bool:
@@ -192,6 +210,14 @@ class BPinE(AbstractPlanner):
             looks=None
             if self.perception is None
             else self.perception.init(scenario, initial_states, true_params, key=key),
+            **(
+                {}
+                if self.equilibria == "tracked"
+                else {
+                    "warm_alt": jnp.zeros((n_ep, n_z), dtype),
+                    "restart_alt": jnp.ones((n_ep,), bool),
+                }
+            ),
         )
 
     def pruned(self, hypotheses, weights):
@@ -231,17 +257,43 @@ class BPinE(AbstractPlanner):
         hyps, weights, cparams = _game_inputs(
             self, carry.known, hyps, weights, carry.hypotheses, carry.weights
         )
+        sol, carry = self.solve(carry, history, cparams)
+        return _bpine_outputs(self, sol, carry, hyps, weights)
+
+    def solve(self, carry, history, cparams):
+        """The contingency solve of every episode from `history.current`; with
+        `equilibria="observed"` also the alternative chain's, and the selection between
+        them (`_equilibria`). Returns the executed solution and the carry with the
+        alternative chain advanced."""
         cgame = self.contingency
         x = _initial_states(cgame, history.current, carry.branching)
-        sol = solve_games(
-            self.assembled,
-            x,
-            cparams,
-            warm_starts=carry.warm,
-            solver=self.settings.solver,
-            accept=cgame.accept(self.scenario.admissible),
+
+        def run(warm):
+            return solve_games(
+                self.assembled,
+                x,
+                cparams,
+                warm_starts=warm,
+                solver=self.settings.solver,
+                accept=cgame.accept(self.scenario.admissible),
+            )
+
+        sol = run(carry.warm)
+        if self.equilibria == "tracked":
+            return sol, carry
+        now, t = history.current, int(history.t)
+        starts = alternative_starts(self, carry.warm_alt, carry.restart_alt, now)
+        prev = history.states[:, t - 1] if t > 0 else now
+        sol, other, _, restart = select(
+            self, sol, run(starts), cparams.weights, prev, now, jnp.asarray(t > 0)
         )
-        return _bpine_outputs(self, sol, carry, hyps, weights)
+        warm_alt = _shifted(other)
+        return sol, eqx.tree_at(lambda c: (c.warm_alt, c.restart_alt), carry, (warm_alt, restart))
+
+
+@eqx.filter_jit
+def _shifted(sol):
+    return jax.vmap(lambda s: s.shifted())(sol)
 
 
 def _contingency(scenario, hypotheses: int, shared_plan: bool):
@@ -318,5 +370,7 @@ def _bpine_outputs(planner: BPinE, sol, carry, hyps, weights):
         branching=branching,
         keys=carry.keys,
         looks=carry.looks,
+        warm_alt=carry.warm_alt,
+        restart_alt=carry.restart_alt,
     )
     return plan, carry

@@ -17,8 +17,13 @@ times every step's likelihood: it uses the whole history, not a window. The hypo
 are then made exactly as B-PinE's: `samples` draws from the grid posterior (a point by its
 weight, uniform within its cell), k-means, the contingency game.
 
-Cost: `G` game solves per episode and step (warm-started from each point's previous
-solution), on top of B-PinE's.
+Cost: one game solve per episode, step and grid point still in play (warm-started from
+the point's previous solution), on top of B-PinE's. A point whose weight falls more than
+`prune_nats` below its episode's heaviest (`e^-25 = 1.4e-11` of it by default) is dropped
+for the rest of the episode: the posterior concentrates within a few steps, after which
+a handful of the `G` points are solved instead of all of them (the cost of a 50-trial
+chunk fell from over 30 minutes to minutes on 2 cores). The points in play are gathered
+on the host and padded to a power of two, so a few batch sizes are compiled.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ..games import shift_warm_start, solve_games
 from ..scenarios import GoalMixture
-from ._belief import BeliefCarry, BPinE, _bpine_outputs, _game_inputs, _initial_states
+from ._belief import BeliefCarry, BPinE, _bpine_outputs, _game_inputs
 from ._clusters import cluster
 
 _cluster = eqx.filter_jit(cluster)
@@ -107,11 +112,13 @@ class ExactCarry(eqx.Module):
 class ExactBPinE(BPinE):
     """B-PinE with the exact belief: see the module docstring. `model` is unused (give
     `None`); `grid` is the prior on its grid, `noise` the likelihood's standard
-    deviation of each observed number (scenario units), `slots` the work-queue width of
-    the filter's solves."""
+    deviation of each observed number (scenario units), `prune_nats` how far below its
+    episode's heaviest point a point's log weight may fall before it is dropped (`inf`
+    keeps every point), `slots` the work-queue width of the filter's solves."""
 
     grid: GridBelief | None = None
     noise: float = 0.01
+    prune_nats: float = 25.0
     slots: int = eqx.field(default=256, static=True)
 
     def __check_init__(self):
@@ -119,6 +126,8 @@ class ExactBPinE(BPinE):
             raise ValueError("ExactBPinE: give grid=GridBelief.from_mixture(scenario.hidden_prior)")
         if not self.noise > 0:
             raise ValueError(f"ExactBPinE: noise must be positive, got {self.noise}")
+        if not self.prune_nats > 0:
+            raise ValueError(f"ExactBPinE: prune_nats must be positive, got {self.prune_nats}")
 
     def init(self, scenario, initial_states, true_params, *, key):
         carry = super().init(scenario, initial_states, true_params, key=key)
@@ -141,16 +150,7 @@ class ExactBPinE(BPinE):
         hyps, weights, cparams = _game_inputs(
             self, belief.known, hyps, weights, belief.hypotheses, belief.weights
         )
-        cgame = self.contingency
-        x = _initial_states(cgame, history.current, belief.branching)
-        sol = solve_games(
-            self.assembled,
-            x,
-            cparams,
-            warm_starts=belief.warm,
-            solver=self.settings.solver,
-            accept=cgame.accept(self.scenario.admissible),
-        )
+        sol, belief = self.solve(belief, history, cparams)
         plan, belief = _bpine_outputs(self, sol, belief, hyps, weights)
         return plan, ExactCarry(belief, log_w, grid_warm)
 
@@ -166,20 +166,34 @@ def _filter_step(planner: ExactBPinE, carry: ExactCarry, history):
     return _filter_update(planner, carry, prev, history.current)
 
 
-@eqx.filter_jit
 def _filter_update(planner: ExactBPinE, carry: ExactCarry, prev, now):
+    """The filter's step from states `prev` to `now` `(E, n_x)`: the points still in play
+    (within `prune_nats` of their episode's heaviest) gathered on the host, padded to a
+    power of two with copies of the first (identical work, identical results), solved."""
+    log_w = np.asarray(carry.log_weights)
+    alive = log_w > log_w.max(axis=1, keepdims=True) - planner.prune_nats
+    idx = np.flatnonzero(alive.ravel())
+    size = max(64, 1 << int(np.ceil(np.log2(len(idx)))))
+    idx = np.concatenate([idx, np.full(size - len(idx), idx[0])]).astype(np.int32)
+    return _filter_kernel(planner, carry, prev, now, jnp.asarray(idx))
+
+
+@eqx.filter_jit
+def _filter_kernel(planner: ExactBPinE, carry: ExactCarry, prev, now, idx):
     scenario, grid = planner.scenario, planner.grid
     game = scenario.game()
     n_ep, g = carry.log_weights.shape
-    known = jnp.repeat(carry.belief.known, g, axis=0)
-    theta = jnp.tile(grid.points.astype(prev.dtype), (n_ep, 1))
-    params = jax.vmap(scenario.with_hidden)(known, theta)
-    x0 = jnp.repeat(prev, g, axis=0)
+    ep, point = idx // g, idx % g
+    params = jax.vmap(scenario.with_hidden)(
+        carry.belief.known[ep], grid.points.astype(prev.dtype)[point]
+    )
+    x0 = prev[ep]
+    warm_all = carry.grid_warm.reshape(n_ep * g, -1)
     sol = solve_games(
         game,
         x0,
         params,
-        warm_starts=carry.grid_warm.reshape(n_ep * g, -1),
+        warm_starts=warm_all[idx],
         slots=planner.slots,
         solver=planner.settings.solver,
         accept=scenario.admissible,
@@ -188,16 +202,20 @@ def _filter_update(planner: ExactBPinE, carry: ExactCarry, prev, now):
     x_hat = jax.vmap(game.step)(x0, u)
     # The ego's own part is what it did (its planner's motion, no evidence on theta).
     ego = game.state_dims[0]
-    x_hat = x_hat.at[:, :ego].set(jnp.repeat(now, g, axis=0)[:, :ego])
-    seen = jax.vmap(scenario.observe)(jnp.repeat(now, g, axis=0)[:, None])
+    x_hat = x_hat.at[:, :ego].set(now[ep][:, :ego])
+    seen = jax.vmap(scenario.observe)(now[ep][:, None])
     pred = jax.vmap(scenario.observe)(x_hat[:, None])
-    r = ((seen - pred) / planner.noise).reshape(n_ep * g, -1)
+    r = ((seen - pred) / planner.noise).reshape(idx.shape[0], -1)
     ll = jnp.where(sol.converged, -0.5 * jnp.sum(r**2, axis=1), 0.0)  # a failed point: no update
-    log_w = carry.log_weights + ll.reshape(n_ep, g)
+    # Dropped points get weight zero (log -inf) for good; the padding's copies write the
+    # same values twice.
+    flat = jnp.full((n_ep * g,), -jnp.inf, carry.log_weights.dtype)
+    flat = flat.at[idx].set(carry.log_weights.reshape(-1)[idx] + ll)
+    log_w = flat.reshape(n_ep, g)
     log_w = log_w - jax.nn.logsumexp(log_w, axis=1, keepdims=True)
     layout = sol.layout
     shifted = jax.vmap(lambda z: shift_warm_start(z, game.horizon, game.control_dims, layout))(
         sol.mcp.z
     )
-    warm = jnp.where(sol.converged[:, None], shifted, carry.grid_warm.reshape(n_ep * g, -1))
-    return log_w, warm.reshape(carry.grid_warm.shape)
+    warm = jnp.where(sol.converged[:, None], shifted, warm_all[idx])
+    return log_w, warm_all.at[idx].set(warm).reshape(carry.grid_warm.shape)

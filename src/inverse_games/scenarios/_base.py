@@ -89,6 +89,15 @@ class AbstractScenario(eqx.Module):
         """
         return jnp.ones((), bool)
 
+    @property
+    def reference_threshold(self) -> tuple[float, str] | None:
+        """The collision threshold of the paper's rule (the smallest ground-truth minimum
+        distance) measured once on a large reference set of trials, and where it comes
+        from in words; `None` (default) when the scenario stores none. Studies use it by
+        default (`StudyConfig.threshold = "reference"`): the rule applied to a study's
+        own few trials gives a threshold that moves with them."""
+        return None
+
     def brake(self, state: Float[Array, " nx"]) -> Float[Array, " nu"]:
         """Joint controls applied by an agent whose solve failed and who has no previous
         plan left: by default zero controls (coasting)."""

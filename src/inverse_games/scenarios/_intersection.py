@@ -52,6 +52,7 @@ Collision avoidance (`Intersection.collision`):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import ClassVar, Literal
 
@@ -64,6 +65,12 @@ from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 from ..games import Bicycle, Player, Trajectory, TrajectoryGame, smooth_max
 from ._base import AbstractScenario
 from ._prior import GoalMixture
+
+# The paper's collision threshold rule (the smallest GT minimum distance) on the 6950
+# trials screened for the S1 study (bench/results/evaluate.json `s1_study`): a study of a
+# few trials takes this instead of its own few GT runs' smallest distance.
+REFERENCE_THRESHOLD = 0.09171238507183402
+REFERENCE_TRIALS = 6950
 
 # Intent weights (left turn, straight) of the opponent under each visual cue
 # (`inverse_games.rendering`): under "type" a fifth of the opponents are trucks, which
@@ -267,6 +274,21 @@ class Intersection(AbstractScenario):
         dist = jnp.sqrt(jnp.sum((p0 - p1) ** 2, axis=-1))
         return jnp.min(dist) >= self.restart_min_distance * self.d_min
 
+    @property
+    def reference_threshold(self) -> tuple[float, str] | None:
+        """The smallest GT minimum distance over the 6950 trials screened for the S1
+        study (seed 0; bench/results/evaluate.json `s1_study.threshold`), for this
+        scenario's default settings only (`None` for any other: another geometry or
+        cost moves the closest approach)."""
+        if any(
+            getattr(self, f.name) != getattr(_DEFAULT, f.name) for f in dataclasses.fields(self)
+        ):
+            return None
+        return REFERENCE_THRESHOLD, (
+            f"the smallest GT minimum distance of {REFERENCE_TRIALS} reference trials "
+            "(seed 0), stored with the scenario"
+        )
+
     def brake(self, state: Float[Array, " 8"]) -> Float[Array, " 4"]:
         """Both cars decelerate as hard as allowed towards standstill, wheels straight."""
         v = state[jnp.array([2, 6])]
@@ -297,6 +319,9 @@ class Intersection(AbstractScenario):
         return TrajectoryGame(
             players=players, horizon=self.horizon, shared_constraints=shared, param_spec=(2, 2)
         )
+
+
+_DEFAULT = Intersection()
 
 
 class _GoalCost(eqx.Module):
