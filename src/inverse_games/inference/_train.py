@@ -16,8 +16,6 @@ solve from zeros (bench/vae.py measures the iterations this saves).
 
 from __future__ import annotations
 
-import functools
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,313 +24,41 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from ..data import Dataset, load_dataset, scenario_config
-from ..solver import SemismoothNewton
-from ._checkpoint import (
-    FORMAT,
-    VERSION,
-    RunError,
-    read_leaves,
-    read_run,
-    save_checkpoint,
-    write_leaves,
-)
+from ..data import Dataset, load_dataset
+from ._checkpoint import VERSION, RunError, read_run, save_checkpoint, write_leaves
 from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
-from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
-from ._elbo import Batch, GameObservationModel, negative_elbo
-from ._model import StructuredVAE, initial_noise, moment_matched_prior
 from ._run import upgraded_config
-from ._sleep import sleep_loss
 
-_SUMS = ("loss", "reconstruction", "kl", "used", "failed", "valid", "iterations")
-
-
-def _nets(model: StructuredVAE) -> tuple:
-    """The trained parts: both networks, the prior's component weights and the
-    observation noise (whose gradient is zero unless it is learned,
-    `StructuredVAE.noise_std`)."""
-    return (
-        model.encoder,
-        model.decoder,
-        model.prior_logits,
-        model.prior_means,
-        model.prior_log_stds,
-        model.log_noise,
-    )
-
-
-def _replace_nets(model: StructuredVAE, nets) -> StructuredVAE:
-    return eqx.tree_at(_nets, model, nets)
-
-
-def _loss(nets, model, batch, observation_model, key, kl_weight, noise_scale, sleep):
-    model = _replace_nets(model, nets)
-    k_wake, k_sleep = jax.random.split(key)
-    loss, terms = negative_elbo(
-        model,
-        batch,
-        observation_model,
-        key=k_wake if sleep else key,
-        kl_weight=kl_weight,
-        noise_scale=noise_scale,
-    )
-    if sleep:  # (weight, spread): a Python tuple, so this branch is resolved at trace time
-        weight, spread = sleep
-        loss = loss + weight * sleep_loss(
-            model, batch, observation_model, terms, key=k_sleep, spread=spread
-        )
-    return loss, terms
-
-
-@eqx.filter_jit
-def _train_step(
-    model,
-    opt_state,
-    batch,
-    key,
-    lr,
-    observation_model,
-    optimizer,
+# The step's pieces live in `_train_steps`, the run's setup and state in `_train_setup`;
+# all of their names are re-exported here, where bench/, the tests and `_refit_run`
+# import them from (`from inverse_games.inference._train import observation_model`).
+from ._train_setup import (  # noqa: F401
+    _check_resume,
+    _fresh_run,
+    _initial_model,
+    _Setup,
+    _setup,
+    fresh_state,
+    load_state,
+)
+from ._train_steps import (  # noqa: F401
+    _SUMS,
+    _accumulate,
+    _batch,
+    _eval_step,
+    _loss,
+    _nets,
+    _replace_nets,
+    _summary,
+    _train_step,
+    _unit_step,
+    build_optimizer,
     kl_weight,
-    prior_rate,
-    noise_scale=1.0,
-    sleep=(),
-):
-    # Only the networks (and a learned noise) are trained: the normaliser and the box are
-    # data. The learning rate and the KL weight are arguments (schedules are evaluated on
-    # the host), so that one compiled step serves every schedule and run length.
-    nets = _nets(model)
-    (loss, terms), grads = eqx.filter_value_and_grad(_loss, has_aux=True)(
-        nets, model, batch, observation_model, key, kl_weight, noise_scale, sleep
-    )
-    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(nets, eqx.is_inexact_array))
-    updates = jax.tree_util.tree_map(lambda u: -lr * u, updates)
-    model = _replace_nets(model, eqx.apply_updates(nets, updates))
-    model = moment_matched_prior(
-        model, terms.log_weights, terms.means, terms.stds, terms.used, prior_rate
-    )
-    return model, opt_state, loss, terms
-
-
-@eqx.filter_jit
-def _eval_step(model, batch, key, observation_model, kl_weight):
-    return negative_elbo(model, batch, observation_model, key=key, kl_weight=kl_weight)
-
-
-def _unit_step(count):
-    return 1.0
-
-
-@functools.lru_cache(maxsize=16)
-def build_optimizer(clip_value: float) -> optax.GradientTransformation:
-    """Element-wise clipping, then Adam's scaling; the step is then multiplied by
-    `-learning_rate(...)` (so the state has the layout of `optax.adam` with a schedule).
-    Cached: the same object for the same clip value, so compiled steps are reused."""
-    return optax.chain(
-        optax.clip(clip_value),
-        optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(_unit_step)),
-    )
-
-
-def kl_weight(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
-    """The KL weight of global step `step` (0-based): `kl_weight`, reached linearly over
-    the first `kl_warmup_epochs` epochs."""
-    ramp = config.kl_warmup_epochs * steps_per_epoch
-    if ramp <= 0:
-        return config.kl_weight
-    return config.kl_weight * min(1.0, (step + 1) / ramp)
-
-
-def noise_scale(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
-    """The factor on the likelihood's noise at global step `step`: `noise_anneal_factor`
-    at the start, falling geometrically to 1 over `noise_anneal_epochs` epochs."""
-    ramp = config.noise_anneal_epochs * steps_per_epoch
-    if ramp <= 0 or config.noise_anneal_factor == 1:
-        return 1.0
-    t = min(1.0, step / ramp)
-    return float(config.noise_anneal_factor ** (1.0 - t))
-
-
-def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float:
-    """The learning rate of global step `step` (0-based): constant, or a cosine decay
-    from `learning_rate` to `final_lr_fraction * learning_rate` over the run."""
-    if config.schedule == "constant":
-        return config.learning_rate
-    total = config.epochs * steps_per_epoch
-    t = min(step, total) / total
-    alpha = config.final_lr_fraction
-    return config.learning_rate * ((1 - alpha) * 0.5 * (1 + math.cos(math.pi * t)) + alpha)
-
-
-def observation_model(
-    scenario, model_config: VAEConfig, train_config: TrainConfig
-) -> GameObservationModel:
-    """The prediction of a run: its segments, solved with the training budget."""
-    solver = SemismoothNewton(
-        max_iterations=train_config.solver_max_iterations, atol=train_config.solver_atol
-    )
-    return GameObservationModel(scenario, solver, segment=model_config.prediction_segment)
-
-
-def _batch(
-    windows: Windows, anchors: np.ndarray, idx: np.ndarray, cache: np.ndarray, size: int
-) -> Batch:
-    """A batch of exactly `size` rows (padding repeats row 0, marked invalid); `anchors`
-    `(N, S, nx)` are the windows' segment starts."""
-    valid = np.zeros(size, bool)
-    valid[: len(idx)] = True
-    full = np.concatenate([idx, np.full(size - len(idx), idx[0], dtype=idx.dtype)])
-    return Batch(
-        observations=jnp.asarray(windows.observations[full]),
-        initial_states=jnp.asarray(anchors[full]),
-        known=jnp.asarray(windows.known[full]),
-        warm_starts=jnp.asarray(cache[full]),
-        valid=jnp.asarray(valid),
-    ), full
-
-
-def _accumulate(sums: dict, terms, valid: np.ndarray) -> None:
-    used = np.asarray(terms.used)
-    sums["loss"] += float(np.sum((np.asarray(terms.reconstruction) + np.asarray(terms.kl))[used]))
-    sums["reconstruction"] += float(np.sum(np.asarray(terms.reconstruction)[used]))
-    sums["kl"] += float(np.sum(np.asarray(terms.kl)[used]))
-    sums["used"] += int(used.sum())
-    sums["failed"] += int((valid & ~np.asarray(terms.converged)).sum())
-    sums["valid"] += int(valid.sum())
-    sums["iterations"] += int(np.asarray(terms.iterations)[valid].sum())
-
-
-def _summary(sums: dict, prefix: str) -> dict:
-    used, valid = max(sums["used"], 1), max(sums["valid"], 1)
-    return {
-        f"{prefix}_loss": sums["loss"] / used,
-        f"{prefix}_reconstruction": sums["reconstruction"] / used,
-        f"{prefix}_kl": sums["kl"] / used,
-        f"{prefix}_failed_fraction": sums["failed"] / valid,
-        f"{prefix}_iterations_mean": sums["iterations"] / valid,
-    }
-
-
-class _Setup(eqx.Module):
-    """Everything a run derives from its dataset and configuration."""
-
-    scenario: object
-    model_config: VAEConfig
-    train_config: TrainConfig
-    train_windows: object
-    val_windows: object
-    train_anchors: object
-    val_anchors: object
-    n_z: int
-    dataset_noise: float
-
-
-def _setup(dataset: Dataset, model_config: VAEConfig, train_config: TrainConfig) -> _Setup:
-    scenario = check_dataset(dataset)
-    train_w = load_windows(dataset, "train", skip_failed=train_config.skip_failed_windows)
-    val_w = load_windows(dataset, "val", skip_failed=train_config.skip_failed_windows)
-    if len(train_w) < train_config.batch_size:
-        raise ValueError(
-            f"{dataset.folder}: {len(train_w)} training windows, fewer than one batch of "
-            f"{train_config.batch_size}"
-        )
-    if len(val_w) == 0:
-        raise ValueError(f"{dataset.folder}: no validation windows")
-    if 0 < train_config.val_windows < len(val_w):
-        rng = np.random.default_rng([train_config.seed, 7])
-        val_w = val_w.take(np.sort(rng.choice(len(val_w), train_config.val_windows, replace=False)))
-    dtype = jnp.result_type(float)
-    params = scenario.with_hidden(
-        jnp.asarray(train_w.known[0], dtype), jnp.asarray(train_w.truth[0], dtype)
-    )
-    n_z = scenario.game().mcp_size(dtype, params)
-    window = int(dataset.manifest["window"])
-    segment = model_config.prediction_segment
-    anchors = [w.anchors(segment, window) for w in (train_w, val_w)]
-    noise = float(dataset.manifest.get("observation_noise", 0.0))
-    return _Setup(scenario, model_config, train_config, train_w, val_w, *anchors, n_z, noise)
-
-
-def _initial_model(setup: _Setup) -> StructuredVAE:
-    obs = setup.train_windows.observations
-    key = jax.random.fold_in(jax.random.PRNGKey(setup.train_config.seed), 0)
-    obs_std = obs.std(0) + 1e-5
-    noise = initial_noise(setup.model_config, setup.dataset_noise, obs_std)
-    return StructuredVAE(
-        setup.model_config, obs.mean(0), obs_std, setup.scenario.hidden_box, key=key, noise=noise
-    )
-
-
-def fresh_state(setup: _Setup) -> tuple:
-    """`(model, opt_state, train_cache, val_cache)` of a new run (zero caches)."""
-    model = _initial_model(setup)
-    optimizer = build_optimizer(setup.train_config.clip_value)
-    opt_state = optimizer.init(eqx.filter(_nets(model), eqx.is_inexact_array))
-    dtype = jnp.result_type(float)
-    k = setup.model_config.components
-    caches = tuple(
-        jnp.zeros((a.shape[0], k, a.shape[1], setup.n_z), dtype)
-        for a in (setup.train_anchors, setup.val_anchors)
-    )
-    return (model, opt_state, *caches)
-
-
-def load_state(folder: Path, run: dict, setup: _Setup) -> tuple:
-    """The state of a run's checkpoint (checked against `setup`'s shapes)."""
-    ck = run.get("checkpoint")
-    if ck is None:
-        raise RunError(f"{folder}: run.json names no checkpoint")
-    return read_leaves(
-        folder / ck["file"], fresh_state(setup), digest=ck["sha256"], what="checkpoint"
-    )
-
-
-def _fresh_run(dataset: Dataset, setup: _Setup) -> dict:
-    return {
-        "format": FORMAT,
-        "version": VERSION,
-        "scenario": scenario_config(setup.scenario),
-        "dataset": dataset_fingerprint(dataset),
-        "config": config_to_dict(setup.model_config, setup.train_config),
-        "sizes": {
-            "obs_dim": int(setup.train_windows.observations.shape[1]),
-            "hidden_dim": len(setup.scenario.hidden_box[0]),
-            "n_z": int(setup.n_z),
-            "segments": int(setup.train_anchors.shape[1]),
-            "train_windows": len(setup.train_windows),
-            "val_windows": len(setup.val_windows),
-            "skipped_train_windows": setup.train_windows.skipped,
-        },
-        "epoch": 0,
-        "step": 0,
-        "history": [],
-        "partial": {k: 0 for k in _SUMS},
-        "wall_s": 0.0,
-    }
-
-
-def _check_resume(run: dict, dataset: Dataset, model_config: VAEConfig, train_config: TrainConfig):
-    if run["dataset"] != dataset_fingerprint(dataset):
-        raise RunError(
-            f"the run was trained on another dataset ({run['dataset']['scenario']['name']}, "
-            f"{run['dataset']['episodes']} episodes, seed {run['dataset']['seed']}) than "
-            f"{dataset.folder}; use a new --out folder"
-        )
-    saved = upgraded_config(run)
-    new = config_to_dict(model_config, train_config)
-    diff = [
-        f"[{t}] {k}: {saved[t].get(k)!r} in the run, {v!r} now"
-        for t in new
-        for k, v in new[t].items()
-        if saved[t].get(k) != v and (t, k) != ("train", "epochs")
-    ]
-    if diff:
-        raise RunError(
-            "cannot resume with another configuration (" + "; ".join(diff) + "); use a new "
-            "--out folder, or the run's own configuration"
-        )
+    learning_rate,
+    noise_scale,
+    observation_model,
+)
 
 
 def train(

@@ -21,19 +21,17 @@ componentwise, and converges locally superlinearly at nondegenerate solutions.
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._fallback import apply_restart, fallback_update
+from ._fallback import fallback_update
 from ._fischer_burmeister import natural_residual
 from ._solution import RESULTS, MCPSolution
 from ._state import State as _State
 from ._state import evaluate as _evaluate
 from ._state import fb as _fb
 from ._state import perturbation as _perturbation
-from ._structure import AbstractStructure
 
 
 class SemismoothNewton(eqx.Module):
@@ -366,62 +364,3 @@ def finalize(fn, theta, lower, upper, solver: SemismoothNewton, s: _State) -> MC
     z = jnp.where(use, z_snap, s.z)
     residual = jnp.where(use, res_snap, s.residual)
     return MCPSolution(z=z, result=s.result, residual=residual, iterations=s.iterations)
-
-
-def restart_if_pending(fn, theta, lower, upper, solver, s: _State) -> _State:
-    """`apply_restart` under a real branch (one problem: no cost unless one is due)."""
-    return lax.cond(s.pending, lambda: apply_restart(fn, theta, lower, upper, solver, s), lambda: s)
-
-
-def iterate(
-    fn,
-    theta,
-    lower: jax.Array,
-    upper: jax.Array,
-    z0: jax.Array,
-    valid: jax.Array,
-    solver: SemismoothNewton,
-    structure: AbstractStructure,
-    accept=None,
-) -> MCPSolution:
-    """Run the Newton iteration from `z0`; `valid` is False for rejected input."""
-    state = init_state(fn, theta, lower, upper, z0, valid, solver)
-
-    def cond(c):
-        s = c[0]
-        return ~s.done & (s.iterations < solver.max_iterations)
-
-    if solver.jacobian_reuse == 1:
-
-        def body(c):
-            s = step(fn, theta, lower, upper, solver, structure, c[0], accept=accept)
-            return (restart_if_pending(fn, theta, lower, upper, solver, s),)
-
-        (state,) = lax.while_loop(cond, body, (state,))
-    else:
-        # Shamanskii-type, in the local phase only: near the solution (residual below
-        # `projection_radius`) the smooth Jacobian dF/dz is kept for up to
-        # `jacobian_reuse` consecutive full steps (the Fischer-Burmeister weights and the
-        # factorisation are always fresh); any damped step forces a new one, and the
-        # global phase is exactly the plain method's.
-        jac0 = jax.tree_util.tree_map(
-            jnp.zeros_like, jax.eval_shape(lambda z: structure.linearise(fn, z, theta), z0)
-        )
-
-        def body(c):
-            s, jac, age = c
-            fresh = (
-                (age >= solver.jacobian_reuse)
-                | (s.step_size < 1)
-                | (s.residual > solver.projection_radius)
-            )
-            jac = lax.cond(fresh, lambda: structure.linearise(fn, s.z, theta), lambda: jac)
-            age = jnp.where(fresh, 1, age + 1)
-            stepped = step(fn, theta, lower, upper, solver, structure, s, jac=jac, accept=accept)
-            stepped = restart_if_pending(fn, theta, lower, upper, solver, stepped)
-            return stepped, jac, age
-
-        state, _, _ = lax.while_loop(
-            cond, body, (state, jac0, jnp.array(solver.jacobian_reuse, jnp.int32))
-        )
-    return finalize(fn, theta, lower, upper, solver, state)
