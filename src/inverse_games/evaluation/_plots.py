@@ -45,6 +45,9 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+FEW = 10  # a group with fewer trials than this shows its trials as points too
+
+
 def plot_group(
     table: Table, summary: Summary, group: str, path: str | os.PathLike, *, gt: str = "GT"
 ) -> Path:
@@ -67,6 +70,10 @@ def plot_group(
         shown, data = [shown[i] for i in keep], [data[i] for i in keep]
         pos = np.arange(1, len(shown) + 1)
         ax.boxplot(data, positions=pos, whis=(5, 95), widths=0.6, flierprops={"ms": 3})
+        for x, d in zip(pos, data, strict=True):
+            if d.size < FEW:  # a box of a few trials hides them: draw every trial too
+                jitter = np.linspace(-0.15, 0.15, d.size) if d.size > 1 else np.zeros(1)
+                ax.scatter(x + jitter, d, s=12, color="C0", alpha=0.8, zorder=3)
         ax.set_xticks(pos, shown, rotation=30, fontsize=9)
         for x, p in zip(pos, shown, strict=True):
             mark = stats.get(p, {}).get(f"{column}_p{q}", np.nan)
@@ -82,8 +89,10 @@ def plot_group(
         ax.set_title(label, fontsize=10)
         ax.legend(fontsize=8, loc="best")
     n = len({r["trial"] for r in rows})
+    points = f"; dots: every trial below {FEW}" if any(d.size < FEW for d in data) else ""
     fig.suptitle(
-        f"group {group}: {n} trials (box: quartiles; whiskers: within the 5th-95th percentile)",
+        f"group {group}: {n} trial{'' if n == 1 else 's'} (box: quartiles; whiskers: within "
+        f"the 5th-95th percentile{points})",
         fontsize=11,
     )
     fig.tight_layout()

@@ -57,8 +57,16 @@ def plot_learning_curve(history: Sequence[dict], path: str | os.PathLike) -> Pat
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
+    if len(epochs) == 1:  # one point per line: say so rather than look like a broken plot
+        fig.suptitle("one epoch: a point per quantity, no curve yet", fontsize=9)
     fig.tight_layout()
     return _save(fig, path, dpi=110)
+
+
+def _window_title(end: int, window: int) -> str:
+    """A snapshot's title by the window's start, as `--steps` names it, and the steps
+    it observes."""
+    return f"window start {end - window}: steps {end - window + 1}-{end}"
 
 
 def _mixture_density_1d(mixture: GoalMixture, x: np.ndarray) -> np.ndarray:
@@ -183,7 +191,7 @@ def plot_posterior_snapshots(
             if reference is not None:
                 _contours(ax, np.asarray(reference[i]), scenario.goal_box)
             ax.plot(*truth, "*", color="k", ms=11, mec="w")
-            ax.set_title(f"step {step}", fontsize=10)
+            ax.set_title(_window_title(step, window), fontsize=10)
         handles = [
             Line2D([], [], ls="", marker="o", color=SAMPLE_COLOUR, label="posterior samples"),
             Line2D([], [], ls="", marker="*", color="k", ms=10, label="true goal"),
@@ -217,7 +225,7 @@ def plot_posterior_snapshots(
                 )
             ax.axvline(truth[0], color="k", ls="--", label="truth")
             ax.set_xlabel(scenario.hidden_names[0])
-            ax.set_title(f"step {step}", fontsize=10)
+            ax.set_title(_window_title(step, window), fontsize=10)
         axes[0][0].set_ylabel("density")
         axes[0][0].legend(fontsize=7)
     fig.suptitle(f"posterior over the hidden parameter (windows of {window} steps)", fontsize=10)

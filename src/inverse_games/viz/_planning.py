@@ -75,10 +75,16 @@ def plot_contingency_snapshots(
             ax.scatter(*np.asarray(truth), marker="x", color="black", s=50, zorder=6)
         shares = ", ".join(f"{w:.2f}" for w in weights)
         ax.set_title(f"step {t}: weights {shares}", fontsize=9)
+    # The legend draws what the panels draw: one colour per hypothesis, and the line
+    # styles and marks in grey for "any hypothesis".
+    n_hyp = max(len(np.asarray(snap["weights"])) for snap in snapshots)
     handles = [
-        Line2D([], [], color="black", lw=2, label="opponent, per hypothesis"),
-        Line2D([], [], color="black", lw=2, ls="--", label="ego plan in that branch"),
-        Line2D([], [], color="black", marker="*", ls="", label="hypothesis (size = weight)"),
+        Line2D([], [], color=colour, lw=2, label=f"hypothesis {k + 1}")
+        for k, colour in enumerate(BRANCH_COLOURS[k % len(BRANCH_COLOURS)] for k in range(n_hyp))
+    ] + [
+        Line2D([], [], color="grey", lw=2, label="opponent's plan"),
+        Line2D([], [], color="grey", lw=2, ls="--", label="ego's plan in that branch"),
+        Line2D([], [], color="grey", marker="*", mec="black", ls="", label="goal (size = weight)"),
     ]
     if truth is not None:
         handles.append(Line2D([], [], color="black", marker="x", ls="", label="true goal"))
