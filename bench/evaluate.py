@@ -15,7 +15,9 @@ Writes bench/results/evaluate.json with
   study folder (`--study`), `study_min` with `study_trials` and
   `study_1500_min_extrapolated` (linear in the trials) instead.
 - collision_rates: `{group: {planner: {"rate", "ci", "trials"}}}` from its summary, plus
-  the per-planner wall seconds of the chunks and the group sizes.
+  the per-planner wall seconds of the chunks and the group sizes. A planner run later on
+  the same 1500 trials (the default B-PinE after a change) is joined into them by
+  bench/study_combined.py, which checks that GT's rows agree.
 - s1_study (with `--s1`): `inverse-games evaluate --group S1 --group-trials 400`
   (bench/configs/s1_study.toml: every planner and B-PinE's options on the same S1
   trials): `{"trials", "screened", "planners": {name: {"rate", "ci", "trials"}},
