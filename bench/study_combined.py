@@ -7,7 +7,7 @@ plays exactly the same batches: its rows pair with the first study's trial by tr
 
 - bench/results/evaluate.json `collision_rates`, `summary` (every planner paired against
   `--reference`), `study_sources`, `study_renamed`;
-- docs/study1500_table.md.
+- docs/study1500_table.md and docs/img/study1500_S1.png (the S1 group's figure).
 
 Measured: bench/data/study1500-episodes (the six planners and B-PinE+paper, with the
 then default B-PinE renamed B-PinE+tracked) and bench/data/study1500-observed (GT and
@@ -27,7 +27,7 @@ import json
 from pathlib import Path
 
 from inverse_games._io import atomic_path
-from inverse_games.evaluation import markdown_table, read_trials_csv, summarise
+from inverse_games.evaluation import markdown_table, plot_group, read_trials_csv, summarise
 
 HERE = Path(__file__).resolve().parent
 
@@ -57,7 +57,8 @@ def combine(base: Path, extras: list[Path], rename: dict[str, str], reference: s
             seen.add((r["trial"], r["planner"]))
             rows.append(r)
     source = stats.get("threshold_source", f"the smallest GT minimum distance of {len(gt)} trials")
-    return summarise(rows, threshold=threshold, reference=reference, threshold_source=source)
+    summary = summarise(rows, threshold=threshold, reference=reference, threshold_source=source)
+    return rows, summary
 
 
 def main() -> None:
@@ -68,7 +69,7 @@ def main() -> None:
     parser.add_argument("--reference", default="B-PinE")
     args = parser.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
-    summary = combine(args.base, args.extras, rename, args.reference)
+    rows, summary = combine(args.base, args.extras, rename, args.reference)
     path = HERE / "results" / "evaluate.json"
     results = json.loads(path.read_text()) if path.is_file() else {}
     results["summary"] = summary
@@ -82,6 +83,7 @@ def main() -> None:
         tmp.write_text(json.dumps(results, indent=1) + "\n")
     with atomic_path(HERE.parent / "docs" / "study1500_table.md") as tmp:
         tmp.write_text(markdown_table(summary))
+    plot_group(rows, summary, "S1", HERE.parent / "docs" / "img" / "study1500_S1.png")
     for g, per in summary.items():
         for p, s in per.items():
             pv = s.get("paired", {}).get("p")
