@@ -21,13 +21,16 @@ with `trial_ids`, bench/configs/s1_more.toml) of further S1 trials of the same
 randomisation, screened past the base's (`bench/s1_more.py`), run with the base's
 collision threshold; its trials must be new, and its planners are named as they are.
 
-The measured folders: bench/results/s1_study_state.tar.gz (the S1 study) and
-bench/results/s1_merge_state.tar.gz (B-PinE with its default cluster merging, run with
-bench/configs/s1_merge.toml; without the screening, which is the S1 study's): `tar xzf
-... -C bench/data` both, then
+The measured folders: bench/results/s1_study_state.tar.gz (the S1 study),
+bench/results/s1_merge_state.tar.gz (B-PinE with cluster merging, run with
+bench/configs/s1_merge.toml) and bench/results/s1_observed_state.tar.gz (the default
+B-PinE, bench/configs/s1_observed.toml); the last two without the screening, which is
+the S1 study's. `tar xzf ... -C bench/data` each, then
 
     python bench/s1_combined.py bench/data/s1-episodes bench/data/s1-merge \
-        --rename B-PinE=B-PinE+nomerge --rename B-PinE+hedge=B-PinE+nomerge+hedge ...
+        bench/data/s1-observed --rename B-PinE=B-PinE+nomerge+tracked \
+        --rename B-PinE+divergence=B-PinE+nomerge+tracked+divergence ... \
+        --rename-extra B-PinE=B-PinE+tracked --rename-extra B-PinE+observed=B-PinE
 
 Usage: python bench/s1_combined.py BASE EXTRA [EXTRA ...] [--rename B-PinE=B-PinE+nomerge]
        [--rename-extra OLD=NEW] [--more FOLDER] [--reference B-PinE]

@@ -9,9 +9,11 @@ plays exactly the same batches: its rows pair with the first study's trial by tr
   `--reference`), `study_sources`, `study_renamed`;
 - docs/study1500_table.md and docs/img/study1500_S1.png (the S1 group's figure).
 
-Measured: bench/data/study1500-episodes (the six planners and B-PinE+paper, with the
-then default B-PinE renamed B-PinE+tracked) and bench/data/study1500-observed (GT and
-the default B-PinE, `equilibria="observed"`):
+Measured (both folders in bench/results/study1500_state.tar.gz, without the
+compilation caches and figures; `tar xzf ... -C bench/data`):
+bench/data/study1500-episodes (the six planners and B-PinE+paper, with the then default
+B-PinE renamed B-PinE+tracked) and bench/data/study1500-observed (GT and the default
+B-PinE, `equilibria="observed"`):
 
     python bench/study_combined.py bench/data/study1500-episodes \
         bench/data/study1500-observed --rename B-PinE=B-PinE+tracked
