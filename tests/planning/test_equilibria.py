@@ -69,3 +69,26 @@ def test_the_candidate_fitting_the_observed_motion_is_executed(candidates):
 def test_bad_equilibria_setting_is_refused():
     with pytest.raises(ValueError, match="equilibria must be 'tracked' or 'observed'"):
         BPinE(TOY, blobs(), SETTINGS, equilibria="best")
+
+
+def test_braking_start_fills_every_branch_of_a_branched_ego():
+    """With branching before the horizon the ego has one control per branch and step:
+    every copy holds the braking controls, the first of them the scenario's brake."""
+    from inverse_games.planning._equilibria import alternative_starts
+    from inverse_games.scenarios import Intersection
+
+    scenario = Intersection()
+    planner = BPinE(scenario, blobs(), SETTINGS, branching_time=5)
+    d0, T = scenario.game().control_dims[0], scenario.horizon
+    width = planner.assembled.control_dims[0]
+    assert width == 2 * d0
+    x0, _ = scenario.sample_episode(key=jax.random.PRNGKey(0))
+    n_z = T * width + 7
+    z = alternative_starts(planner, jnp.ones((1, n_z)), jnp.array([True]), x0[None])
+    ego = np.asarray(z[0, : T * width]).reshape(T, width)
+    np.testing.assert_array_equal(ego[:, :d0], ego[:, d0:])
+    np.testing.assert_allclose(ego[0, :d0], np.asarray(scenario.brake(x0))[:d0])
+    assert not np.any(np.asarray(z[0, T * width :]))  # the rest zero
+    # Where the chain does not restart, its own warm start is kept.
+    kept = alternative_starts(planner, jnp.ones((1, n_z)), jnp.array([False]), x0[None])
+    np.testing.assert_array_equal(kept, 1.0)

@@ -33,17 +33,19 @@ import jax.numpy as jnp
 MERGED = 1e-3  # first ego controls this close: the two chains found the same equilibrium
 
 
-def braking_start(scenario, n_z: int, state, dtype):
+def braking_start(scenario, n_z: int, state, dtype, copies: int = 1):
     """A flat MCP start `(n_z,)` from the joint state `(nx,)`: the ego's controls those of
     braking (`scenario.brake` rolled out over the horizon with the game's dynamics), every
-    other entry zero. The ego's controls come first in the contingency game's `z`."""
+    other entry zero. The ego's controls come first in the contingency game's `z`, one
+    copy per branch at every step (`copies`: 1 for the shared plan, `K` when branched)."""
     game = scenario.game()
 
     def step(x, _):
         u = scenario.brake(x)
         return game.step(x, u), u[: game.control_dims[0]]
 
-    _, ego = jax.lax.scan(step, state, None, length=game.horizon)
+    _, ego = jax.lax.scan(step, state, None, length=game.horizon)  # (T, nu_0)
+    ego = jnp.tile(ego, (1, copies))
     z = jnp.zeros((n_z,), dtype)
     return z.at[: ego.size].set(ego.reshape(-1).astype(dtype))
 
@@ -66,8 +68,9 @@ def _others_next(scenario, cgame, sol, weights, cont):
 @eqx.filter_jit
 def alternative_starts(planner, warm_alt, restart, states):
     """The alternative chain's starts `(E, n_z)`: braking where `restart`, else `warm_alt`."""
-    n_z = warm_alt.shape[1]
-    brake = jax.vmap(lambda x: braking_start(planner.scenario, n_z, x, warm_alt.dtype))(states)
+    n_z, scenario = warm_alt.shape[1], planner.scenario
+    copies = planner.assembled.control_dims[0] // scenario.game().control_dims[0]
+    brake = jax.vmap(lambda x: braking_start(scenario, n_z, x, warm_alt.dtype, copies))(states)
     return jnp.where(restart[:, None], brake, warm_alt)
 
 
