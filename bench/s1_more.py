@@ -20,8 +20,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from inverse_games.evaluation import screen_trials
-from inverse_games.scenarios import Intersection
+import jax
+
+jax.config.update("jax_enable_x64", True)  # as `inverse-games evaluate`: the same trials
+from inverse_games.evaluation import screen_trials  # noqa: E402
+from inverse_games.scenarios import Intersection  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 # The paper's six, the paper's B-PinE and the default B-PinE's predecessor (the options

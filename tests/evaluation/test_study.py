@@ -520,3 +520,19 @@ def test_planner_names_and_b_pine_variants():
     with pytest.raises(ConfigError, match="repeated trials"):
         StudyConfig(trials=2, trial_ids=(4, 4))
     assert StudyConfig(trials=2, trial_ids=(4, 7)).ids == (4, 7)
+
+
+def test_studies_refuse_single_precision(run, tmp_path):
+    """In float32 the same seed draws other trials: a study or a screening is refused,
+    before any file is written, rather than silently playing other trials."""
+    from inverse_games.evaluation import screen_trials
+
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with pytest.raises(StudyError, match="studies run in float64"):
+            run_study(run, tmp_path / "s", CONFIG, progress=False)
+        with pytest.raises(StudyError, match="studies run in float64"):
+            screen_trials(run.scenario, tmp_path / "g", target=1, progress=False)
+    finally:
+        jax.config.update("jax_enable_x64", True)
+    assert not any(tmp_path.iterdir())

@@ -33,7 +33,7 @@ from .._io import atomic_path
 from .._parallel import run_tasks
 from ._config import StudyConfig
 from ._csv import read_trials_csv, write_trials_csv
-from ._study import StudyError, _from_dict, run_chunk, run_study
+from ._study import StudyError, _from_dict, require_float64, run_chunk, run_study
 
 SCREEN_FILE = "screen.json"
 ROUND = 8  # screening chunks per worker and round
@@ -72,6 +72,7 @@ def screen_trials(
     smaller one). Returns `{"group", "trial_ids" (the first `target` trials of the
     group, in order), "screened" (trials run), "threshold" (the smallest GT minimum
     distance of all of them)}`; `StudyError` if `max_trials` do not hold enough."""
+    require_float64()
     out = Path(out)
     (out / "screen").mkdir(parents=True, exist_ok=True)
     config = StudyConfig(trials=max_trials, seed=seed, chunk=chunk, planners=("GT",), steps=steps)

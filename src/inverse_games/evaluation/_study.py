@@ -249,6 +249,7 @@ def run_study(
         The summary (`summarise` of all rows), also written to `summary.json`.
     """
     config = StudyConfig() if config is None else config
+    require_float64()
     scenario = run.scenario
     try:
         adapter_for(scenario)
@@ -343,6 +344,18 @@ def finish_study(out: str | Path) -> dict:
         tmp.write_text(markdown_table(summary))
     plot_study(rows, summary, out / "figures")
     return summary
+
+
+def require_float64() -> None:
+    """Studies run in double precision, as `inverse-games evaluate` does: in single
+    precision the trials' random draws (`scenario.sample_episodes`) and the simulations
+    differ, so a study would silently play other trials than its screening or another
+    study of the same seed."""
+    if not jax.config.jax_enable_x64:
+        raise StudyError(
+            "studies run in float64 (the CLI's precision; in float32 the same seed draws "
+            "other trials): call jax.config.update('jax_enable_x64', True) first"
+        )
 
 
 def _resolve_threshold(scenario, config: StudyConfig, source: str | None):
