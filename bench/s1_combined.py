@@ -52,6 +52,26 @@ def _rows(folder: Path) -> list[dict]:
     return read_trials_csv(folder / "study" / "trials.csv")
 
 
+def join(rows, gt, seen, extra_rows, extra, rename) -> None:
+    """Append `extra_rows` (from folder `extra`, planners renamed by `rename`) to `rows`:
+    their GT rows must equal `gt`'s (the same trials in the same batches), and no trial
+    and planner may come twice (`seen`, updated)."""
+    for r in extra_rows:
+        r = {**r, "planner": rename.get(r["planner"], r["planner"])}
+        if r["planner"] == "GT":
+            ref = gt.get(r["trial"])
+            if ref is None or (r["min_distance"], r["group"]) != (
+                ref["min_distance"],
+                ref["group"],
+            ):
+                raise SystemExit(f"{extra}: GT of trial {r['trial']} differs: other batches")
+            continue
+        if (r["trial"], r["planner"]) in seen:
+            raise SystemExit(f"{extra}: {r['planner']} of trial {r['trial']} twice")
+        seen.add((r["trial"], r["planner"]))
+        rows.append(r)
+
+
 def combine(
     base: Path,
     extras: list[Path],
@@ -70,17 +90,7 @@ def combine(
         ids = other["trial_ids"]
         if ids != group["trial_ids"][: len(ids)] or other["threshold"] != group["threshold"]:
             raise SystemExit(f"{extra}: another screening than {base}'s")
-        for r in _rows(extra):
-            r = {**r, "planner": rename_extra.get(r["planner"], r["planner"])}
-            if r["planner"] == "GT":
-                ref = gt[r["trial"]]
-                if (r["min_distance"], r["group"]) != (ref["min_distance"], ref["group"]):
-                    raise SystemExit(f"{extra}: GT of trial {r['trial']} differs: other batches")
-                continue
-            if (r["trial"], r["planner"]) in seen:
-                raise SystemExit(f"{extra}: {r['planner']} of trial {r['trial']} twice")
-            seen.add((r["trial"], r["planner"]))
-            rows.append(r)
+        join(rows, gt, seen, _rows(extra), extra, rename_extra)
     for folder in more:
         config = json.loads((folder / "study.json").read_text())["settings"]["config"]
         if config["collision_threshold"] != group["threshold"]:

@@ -28,6 +28,8 @@ import argparse
 import json
 from pathlib import Path
 
+from s1_combined import join  # bench/ is the script's own folder
+
 from inverse_games._io import atomic_path
 from inverse_games.evaluation import markdown_table, plot_group, read_trials_csv, summarise
 
@@ -45,19 +47,7 @@ def combine(base: Path, extras: list[Path], rename: dict[str, str], reference: s
     stats = next(iter(next(iter(first.values())).values()))
     threshold = stats["threshold"]
     for extra in extras:
-        for r in read_trials_csv(extra / "trials.csv"):
-            if r["planner"] == "GT":
-                ref = gt.get(r["trial"])
-                if ref is None or (r["min_distance"], r["group"]) != (
-                    ref["min_distance"],
-                    ref["group"],
-                ):
-                    raise SystemExit(f"{extra}: GT of trial {r['trial']} differs: other batches")
-                continue
-            if (r["trial"], r["planner"]) in seen:
-                raise SystemExit(f"{extra}: {r['planner']} of trial {r['trial']} twice")
-            seen.add((r["trial"], r["planner"]))
-            rows.append(r)
+        join(rows, gt, seen, read_trials_csv(extra / "trials.csv"), extra, {})
     source = stats.get("threshold_source", f"the smallest GT minimum distance of {len(gt)} trials")
     summary = summarise(rows, threshold=threshold, reference=reference, threshold_source=source)
     return rows, summary
