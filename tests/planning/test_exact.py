@@ -79,3 +79,11 @@ def test_filter_is_the_prior_times_every_steps_likelihood():
     w = np.exp(got)
     mean = np.sum(w * np.asarray(grid.points)[:, 0])
     assert abs(mean - truth) < 0.05 and w[np.asarray(grid.points)[:, 0] < 0].sum() < 1e-6
+
+
+def test_bad_exact_settings_are_refused():
+    grid = GridBelief.from_mixture(TOY.hidden_prior, size=4, span=3.0)
+    with pytest.raises(ValueError, match="prune_nats must be positive, got 0"):
+        ExactBPinE(TOY, None, BeliefSettings(samples=50), grid=grid, prune_nats=0.0)
+    with pytest.raises(ValueError, match="noise must be positive"):
+        ExactBPinE(TOY, None, BeliefSettings(samples=50), grid=grid, noise=-1.0)
