@@ -1,6 +1,7 @@
 """Test configuration shared by all test modules: float64 JAX, and the toy-line fixtures
 of the inference and CLI tests (a small dataset and a short training run on it)."""
 
+import os
 import signal
 
 import jax
@@ -12,6 +13,10 @@ jax.config.update("jax_enable_x64", True)
 # test nothing and fail. Restore Python's own handler (children then get the default).
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+# The CLI keeps compiled programs in the user's cache folder; the tests' commands (in this
+# process and in the ones it starts) must not read or fill it: each starts from nothing.
+os.environ["INVERSE_GAMES_COMPILE_CACHE"] = "off"
 
 import pytest  # noqa: E402
 from _toy import ToyLine  # noqa: E402
@@ -79,3 +84,10 @@ def _free_compiled_code_between_folders(request):
         jax.clear_caches()
     _LAST_FOLDER[:] = [folder]
     yield
+
+
+@pytest.fixture(scope="session")
+def docs_jax_cache(tmp_path_factory):
+    """One JAX compilation cache for every documentation block the tests run (the README's
+    and the tutorials' blocks solve the same games: later ones load the compiled steps)."""
+    return tmp_path_factory.mktemp("docs-jax-cache")

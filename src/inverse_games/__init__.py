@@ -3,8 +3,12 @@
 Layers, bottom up: `solver` (mixed complementarity problems, implicit differentiation),
 `games` (Nash problems and trajectory games), `scenarios` (the paper's driving games),
 `viz` (pictures) and `cli` (the `inverse-games` command).
+
+`enable_compile_cache()` keeps compiled programs on disk for later processes, as every
+`inverse-games` command does (importing the package changes no JAX setting).
 """
 
+from ._compile_cache import enable_compile_cache
 from .solver import (
     RESULTS,
     DenseStructure,
@@ -23,6 +27,7 @@ __all__ = [
     "KKTStructure",
     "MCPSolution",
     "SemismoothNewton",
+    "enable_compile_cache",
     "solve_mcp",
     "solve_mcp_batch",
 ]

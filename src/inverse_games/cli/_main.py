@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .._compile_cache import ENV, disable_compile_cache, enable_compile_cache
 from .._parallel import TaskError
 from . import _demo, _evaluate, _generate, _posterior, _refit, _show, _train
 
@@ -15,11 +16,22 @@ def _parser() -> argparse.ArgumentParser:
         description="Bayesian inverse games: solve, learn and plan with game-theoretic models.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="solve the paper's intersection game and draw it")
+    # Every command takes the cache options (after its name, like its other options).
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="do not load or keep compiled programs on disk (default: kept in "
+        f"~/.cache/inverse-games/jax, or ${ENV}; a second run then starts at once)",
+    )
+    demo = sub.add_parser(
+        "demo", parents=[common], help="solve the paper's intersection game and draw it"
+    )
     _demo.add_arguments(demo)
     demo.set_defaults(run=_demo.run)
     gen = sub.add_parser(
         "generate",
+        parents=[common],
         help="simulate an interaction dataset (resumable)",
         description="Simulate ground-truth episodes and write a dataset folder. Every shard "
         "is recorded in the manifest as soon as it is written; after Ctrl-C (which stops at "
@@ -27,11 +39,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     _generate.add_arguments(gen)
     gen.set_defaults(run=_generate.run)
-    show = sub.add_parser("show", help="print a dataset's manifest and draw it")
+    show = sub.add_parser("show", parents=[common], help="print a dataset's manifest and draw it")
     _show.add_arguments(show)
     show.set_defaults(run=_show.run)
     tr = sub.add_parser(
         "train",
+        parents=[common],
         help="train a structured VAE on a dataset (resumable)",
         description="Fit the structured VAE (encoder, decoder, game solver in the likelihood) "
         "to a dataset's unlabelled windows. A checkpoint is written after every epoch and at "
@@ -41,6 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     tr.set_defaults(run=_train.run)
     rf = sub.add_parser(
         "refit",
+        parents=[common],
         help="refit a trained run's prior and encoder by amortised EM (resumable)",
         description="Amortised EM on a trained run: each round simulates one window per "
         "training window from the learned prior, fits the encoder to recover their latents "
@@ -50,11 +64,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     _refit.add_arguments(rf)
     rf.set_defaults(run=_refit.run)
-    post = sub.add_parser("posterior", help="plot a trained run's posterior along one episode")
+    post = sub.add_parser(
+        "posterior", parents=[common], help="plot a trained run's posterior along one episode"
+    )
     _posterior.add_arguments(post)
     post.set_defaults(run=_posterior.run)
     ev = sub.add_parser(
         "evaluate",
+        parents=[common],
         help="Monte Carlo study of the planners with a trained belief (resumable)",
         description="Run GT, B-PinE, B-MAP, R-MLE, BP-MLE and St-BP on the same randomised "
         "trials and report collision rates (Wilson intervals), costs relative to GT and "
@@ -76,6 +93,11 @@ _RESUME = {
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    # Before anything compiles: a process that has compiled keeps its setting.
+    if args.no_compile_cache:
+        disable_compile_cache()
+    else:
+        enable_compile_cache()
     try:
         return int(args.run(args) or 0)
     except KeyboardInterrupt:
