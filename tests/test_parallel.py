@@ -29,7 +29,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from inverse_games._parallel import TaskError, run_tasks  # noqa: E402
+from inverse_games._parallel import TaskError, report_progress, run_tasks  # noqa: E402
 
 NO_RAY = "Ray is not installed (pip install 'inverse-games[ray]'; the test extra has it)"
 TESTS = Path(__file__).parent
@@ -91,6 +91,13 @@ def fail_on_two(i: int) -> int:
 def nap(seconds: float) -> float:
     time.sleep(seconds)
     return seconds
+
+
+def steps(n: int) -> int:
+    """Reports its `n` steps one by one, as the study's chunks report simulation steps."""
+    for _ in range(n):
+        report_progress(1)
+    return n
 
 
 # ---- run_tasks ---------------------------------------------------------------------------
@@ -243,9 +250,10 @@ def test_the_study_on_ray_writes_the_same_trials(local_ray, tmp_path):
     # (trial sampling, simulation, metrics, merging) at the least cost, which is one
     # compilation of the intersection simulation here and one in a Ray worker (17-40 s
     # each on 2 cores; a second chunk would cost a compilation in the second worker).
+    # (One Ray CPU: two would split the two trials into two chunks, one for each.)
     run, config = pretrained(), StudyConfig(trials=2, chunk=2, steps=3, planners=("GT",))
     run_study(run, tmp_path / "inline", config, progress=False)
-    run_study(run, tmp_path / "ray", config, workers=2, ray_address="local", progress=False)
+    run_study(run, tmp_path / "ray", config, workers=1, ray_address="local", progress=False)
     for name in ("trials.csv", "chunks/chunk-00000.csv"):
         assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "inline" / name).read_bytes()
     assert len((tmp_path / "ray" / "trials.csv").read_text().splitlines()) == 1 + 2
@@ -255,6 +263,22 @@ def test_the_study_on_ray_writes_the_same_trials(local_ray, tmp_path):
     assert not (tmp_path / "inline" / "jax-cache").exists() or not any(
         (tmp_path / "inline" / "jax-cache").iterdir()
     )
+
+
+@pytest.mark.parametrize("kind", ["inline", "processes"])
+def test_progress_reports_of_the_tasks_arrive_here(kind):
+    reports = []
+    results = collect(steps, [(3,), (4,), (5,)], on_progress=reports.append, **BACKENDS[kind])
+    assert results == {3: 3, 4: 4, 5: 5}
+    assert reports == [1] * 12  # every step of every task, none lost
+    report_progress(1)  # outside a task: nobody listens, nothing happens
+    assert len(reports) == 12
+
+
+def test_ray_tasks_report_no_progress_but_their_results(local_ray):
+    reports = []
+    results = collect(steps, [(2,), (3,)], on_progress=reports.append, **BACKENDS["ray"])
+    assert results == {2: 2, 3: 3} and reports == []
 
 
 # ---- interruption (last: it kills the Ray workers) ---------------------------------------

@@ -26,6 +26,10 @@ device: Ray gives its tasks no GPU, so compare with a CPU run):
   stored once); the workers need this package installed. Numpy arrays among the
   arguments arrive read-only (views of Ray's object store).
 
+A task reports how far it has got with `report_progress(n)`: `run_tasks(...,
+on_progress=f)` then calls `f(n)` here as the reports arrive (inline at once, from worker
+processes through a queue; Ray tasks do not report, their results only).
+
 JAX's precision (`jax_enable_x64`) is the caller's in every backend: the workers set it
 before they unpickle a task (JAX arrays unpickled under the default precision would be
 silently cast to float32).
@@ -56,6 +60,18 @@ import jax
 _RAY_MISSING = "Ray is not installed here: pip install 'inverse-games[ray]'"
 # How long the Ray backend blocks in one `ray.wait`: Python handles Ctrl-C between calls.
 _RAY_POLL_S = 0.5
+# How often the process backend forwards its workers' progress reports.
+_PROGRESS_POLL_S = 0.2
+# Where `report_progress` sends a task's reports: the caller's `on_progress` (inline), a
+# queue to the caller (a worker process), or nowhere.
+_REPORT: Callable[[int], None] | None = None
+
+
+def report_progress(n: int = 1) -> None:
+    """Called by a task of `run_tasks`: `n` more units of its work are done (see the
+    module docstring). Does nothing outside a task, or when nobody listens."""
+    if _REPORT is not None:
+        _REPORT(n)
 
 
 def fills_machine(workers: int) -> bool:
@@ -126,6 +142,7 @@ def run_tasks(
     workers: int = 1,
     ray_address: str | None = None,
     describe: Callable[[tuple], str] | None = None,
+    on_progress: Callable[[int], None] | None = None,
 ) -> None:
     """Run `fn(*task)` for every task (see the module docstring).
 
@@ -140,6 +157,8 @@ def run_tasks(
         ray_address: run the tasks on Ray (see the module docstring).
         describe: how an error names a task (default: its position and a short repr of
             its arguments).
+        on_progress: called here with `n` for every `report_progress(n)` of a task
+            (inline and worker processes; not on Ray).
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -158,14 +177,20 @@ def run_tasks(
     if ray_address is not None:
         _run_ray(fn, tasks, on_result, workers, ray_address, x64, fail)
     elif workers == 1 or len(tasks) <= 1:
-        for i, task in enumerate(tasks):
-            try:
-                result = fn(*task)
-            except Exception as err:
-                raise fail(i, err) from err
-            on_result(task, result)
+        global _REPORT
+        previous, _REPORT = _REPORT, on_progress
+        try:
+            for i, task in enumerate(tasks):
+                try:
+                    result = fn(*task)
+                except Exception as err:
+                    raise fail(i, err) from err
+                on_result(task, result)
+        finally:
+            _REPORT = previous
     else:
-        _run_processes(fn, tasks, on_result, min(workers, len(tasks)), x64, fail)
+        workers = min(workers, len(tasks))
+        _run_processes(fn, tasks, on_result, workers, x64, fail, on_progress)
 
 
 def _short(task: tuple) -> str:
@@ -190,21 +215,30 @@ def sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _init_worker(x64: bool) -> None:
+def _init_worker(x64: bool, progress=None) -> None:
     # Runs before the worker unpickles any task: the tasks' JAX arrays keep their dtype.
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     jax.config.update("jax_enable_x64", x64)
+    global _REPORT
+    _REPORT = None if progress is None else progress.put
 
 
-def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
+def _drain(queue, on_progress) -> None:
+    while not queue.empty():
+        on_progress(queue.get())
+
+
+def _run_processes(fn, tasks, on_result, workers, x64, fail, on_progress=None) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    ctx = mp.get_context("spawn")
+    progress = ctx.SimpleQueue() if on_progress is not None else None
     pool = ProcessPoolExecutor(
         max_workers=workers,
-        mp_context=mp.get_context("spawn"),
+        mp_context=ctx,
         initializer=_init_worker,
-        initargs=(x64,),
+        initargs=(x64, progress),
     )
     pending = {}
     finished = False
@@ -216,7 +250,10 @@ def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
                 with bound_children(worker_slot(i, workers)):
                     pending[pool.submit(fn, *task)] = i
         while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            timeout = None if progress is None else _PROGRESS_POLL_S
+            done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+            if progress is not None:
+                _drain(progress, on_progress)
             for future in sorted(done, key=pending.get):
                 i = pending.pop(future)
                 try:
@@ -224,6 +261,8 @@ def _run_processes(fn, tasks, on_result, workers, x64, fail) -> None:
                 except Exception as err:  # the task's, or BrokenProcessPool
                     raise fail(i, err) from err
                 on_result(tasks[i], result)
+        if progress is not None:
+            _drain(progress, on_progress)
         finished = True
     finally:
         if finished:

@@ -155,6 +155,32 @@ def test_reference_study_has_every_trial_once_per_planner(reference):
         assert (ref / name).is_file()
 
 
+def test_the_progress_bar_counts_every_simulation_step(
+    run, reference, tmp_path, capsys, monkeypatch
+):
+    # Chunk 1 left to do: the bar starts at chunk 0's 2 planners x 20 steps and moves
+    # step by step to the study's 2 chunks x 40.
+    out = _copy(reference, tmp_path)
+    info = json.loads((out / "study.json").read_text())
+    del info["chunks"]["1"]
+    (out / "study.json").write_text(json.dumps(info))
+    bars, real_bar = [], _study.progress_bar
+
+    def recording_bar(*args, **kwargs):
+        bar = real_bar(*args, **kwargs)
+        counts = [bar.n]
+        update = bar.update
+        bar.update = lambda n=1: (update(n), counts.append(bar.n))
+        bars.append((bar, counts))
+        return bar
+
+    monkeypatch.setattr(_study, "progress_bar", recording_bar)
+    run_study(run, out, CONFIG, progress=True)
+    ((bar, counts),) = bars
+    assert bar.total == 80 and counts == list(range(40, 81))  # one step at a time
+    assert "study: 3 trials x 2 planners" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("damage", ["edited", "deleted"])
 def test_a_corrupt_chunk_file_is_recomputed(run, reference, tmp_path, monkeypatch, damage):
     out = _copy(reference, tmp_path)

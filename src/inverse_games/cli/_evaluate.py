@@ -25,7 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=None, help="Monte Carlo trials (1500)")
     parser.add_argument("--seed", type=int, default=None, help="seed of the trials (0)")
     parser.add_argument(
-        "--chunk", type=int, default=None, help="trials simulated together in lockstep (50)"
+        "--chunk",
+        type=int,
+        default=None,
+        help="the most trials simulated together in lockstep (50; fewer when there are "
+        "fewer trials than workers x 50, so that every worker has a chunk)",
     )
     parser.add_argument(
         "--steps", type=int, default=None, help="simulation steps per trial (the scenario's)"

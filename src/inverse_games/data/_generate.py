@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import __version__
 from .._parallel import require_ray
+from .._progress import progress_bar
 from ..scenarios import AbstractScenario
 from ._format import (
     FORMAT,
@@ -214,7 +215,9 @@ def generate_dataset(
     done = {s["file"] for s in manifest["shards"]}
     chunks = [(i, a, min(a + chunk, episodes)) for i, a in enumerate(range(0, episodes, chunk))]
     todo = [c for c in chunks if shard_name(c[0]) not in done]
-    bar = _progress_bar(len(todo) * steps, progress, f"{scenario.name}: {episodes} episodes")
+    bar = progress_bar(
+        len(todo) * steps, f"{scenario.name}: {episodes} episodes", enabled=progress, smoothing=0.1
+    )
     t0 = time.perf_counter()
 
     def record(entry):
@@ -241,11 +244,3 @@ def generate_dataset(
     if frames is not None:
         add_frames(out, frames, workers=workers, progress=progress)
     return out
-
-
-def _progress_bar(total: int, enabled: bool, desc: str):
-    if not enabled or total == 0:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="step", smoothing=0.1)

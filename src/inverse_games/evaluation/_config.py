@@ -16,7 +16,7 @@ from typing import Any
 import equinox as eqx
 
 from ..inference import ConfigError
-from ..inference._config import build_table, coerce_value, read_config_file
+from ..inference._config_io import build_table, coerce_value, read_config_file
 from ._planners import parse_planner
 from ._table import PLANNERS
 
@@ -29,8 +29,10 @@ class StudyConfig(eqx.Module):
         seed: trial `i`'s initial state and true goals come from `fold_in(seed, i)`
             (`scenario.sample_episode`), and its planners' random numbers from
             `fold_in(seed + 1, i)`, whatever the chunking.
-        chunk: trials simulated together in lockstep (one work unit: written as one file
-            when done, so an interruption loses at most the chunks in flight).
+        chunk: the most trials simulated together in lockstep (one work unit: written as
+            one file when done, so an interruption loses at most the chunks in flight).
+            A smaller study is split so that every worker gets a chunk (`chunk_size`:
+            12 trials on 2 workers run as 2 chunks of 6).
         planners: which planners to run, by name (`PLANNERS`, `"B-PinE-exact"`, or
             B-PinE variants such as `"B-PinE+paper"`, see `evaluation._planners`; GT is
             always run: it defines the groups,

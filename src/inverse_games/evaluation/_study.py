@@ -34,7 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._io import atomic_path
-from .._parallel import run_tasks
+from .._parallel import report_progress, run_tasks
+from .._progress import progress_bar
 from ..data import episode_keys, same_scenario, scenario_config
 from ..inference import TrainedRun
 from ..scenarios import AbstractScenario
@@ -101,7 +102,14 @@ def run_chunk(
         planner = planners[name]
         tic = time.perf_counter()
         batch = simulate(
-            scenario, x0, params, steps=steps, planner=planner, key=keys[0], planner_keys=keys
+            scenario,
+            x0,
+            params,
+            steps=steps,
+            planner=planner,
+            key=keys[0],
+            planner_keys=keys,
+            progress=_step_done,  # the study's bar (run_tasks' on_progress), if any
         )
         batch = jax.tree_util.tree_map(lambda a, n=stop - start: a[:n], batch)
         metrics[name] = trial_metrics(scenario, batch, groups=groups)
@@ -113,6 +121,10 @@ def run_chunk(
     metrics = {name: metrics[name] for name in planners}  # the rows in the usual order
     rows = trial_table(metrics, trials=ids[: stop - start])
     return {"rows": rows, "seconds": {name: seconds[name] for name in planners}}
+
+
+def _step_done(step: int, steps: int) -> None:
+    report_progress(1)
 
 
 def _planner_order(names: tuple[str, ...], index: int) -> tuple[str, ...]:
@@ -258,12 +270,15 @@ def run_study(
             f"run {run.folder} is a {scenario.name!r} run; the study groups and measures "
             f"intersection trials only ({err})"
         ) from None
-    make_planners(scenario, run.model, config)  # settings the planners refuse: before any file
+    # Settings the planners refuse: before any file.
+    n_planners = len(make_planners(scenario, run.model, config))
     config, threshold_source = _resolve_threshold(scenario, config, threshold_source)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = _settings(run, config)
     info = _read_study(out)
+    stored = None if info is None else info.get("settings", {}).get("config", {}).get("chunk")
+    config = dataclasses.replace(config, chunk=chunk_size(config, workers, stored))
+    settings = _settings(run, config)
     if info is None:
         info = {"settings": settings, "chunks": {}}
     else:
@@ -279,7 +294,15 @@ def run_study(
     info["chunks"] = {str(k): v for k, v in sorted(done.items())}
     _write_json(out / STUDY_FILE, info)
     todo = [i for i in range(n_chunks) if i not in done]
-    bar = _bar(n_chunks, len(done), progress)
+    # The bar counts simulation steps (each chunk's planners in turn, all its trials in
+    # lockstep): it moves within a chunk, in this process and in worker processes.
+    per_chunk = n_planners * (config.steps or scenario.episode_steps)
+    bar = progress_bar(
+        n_chunks * per_chunk,
+        f"study: {config.trials} trials x {n_planners} planners",
+        enabled=progress and bool(todo),
+        initial=len(done) * per_chunk,
+    )
 
     def record(task, result):
         index = task[3]
@@ -291,14 +314,21 @@ def run_study(
             "seconds": result["seconds"],
         }
         _write_json(out / STUDY_FILE, info)
-        if bar is not None:
-            bar.update(1)
+        if bar is not None and ray_address is not None:  # Ray tasks report no steps
+            bar.update(per_chunk)
 
     cache = (str(out / "jax-cache"), os.getpid()) if compilation_cache else None
     tasks = [(scenario, run.model, config.to_dict(), i, cache) for i in todo]
     tic = time.perf_counter()
     try:
-        run_tasks(_chunk_task, tasks, on_result=record, workers=workers, ray_address=ray_address)
+        run_tasks(
+            _chunk_task,
+            tasks,
+            on_result=record,
+            workers=workers,
+            ray_address=ray_address,
+            on_progress=None if bar is None else bar.update,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -307,6 +337,17 @@ def run_study(
         info["workers"] = workers if ray_address is None else f"ray:{ray_address}:{workers}"
         _write_json(out / STUDY_FILE, info)
     return finish_study(out)
+
+
+def chunk_size(config: StudyConfig, workers: int, stored: int | None = None) -> int:
+    """Trials per chunk: at most `config.chunk`, and few enough that each of `workers`
+    gets a chunk (12 trials on 2 workers: 2 chunks of 6). A study being resumed keeps
+    the chunking it started with (`stored`) when that is within `config.chunk`. A trial's
+    draws do not depend on its chunk; its arithmetic may differ in the last bits between
+    lockstep batches of different sizes, so `study.json` records the chunk."""
+    if isinstance(stored, int) and not isinstance(stored, bool) and 1 <= stored <= config.chunk:
+        return stored
+    return max(1, min(config.chunk, -(-config.trials // max(1, workers))))
 
 
 def finish_study(out: str | Path) -> dict:
@@ -379,11 +420,3 @@ def _json_default(x):
     if isinstance(x, np.generic | jnp.ndarray | np.ndarray):
         return np.asarray(x).tolist()
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def _bar(total: int, initial: int, enabled: bool):
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, initial=initial, desc="study", unit="chunk")
