@@ -16,7 +16,8 @@ posteriors (true prior x game likelihood) to measure learned ones against
 """
 
 from ._checkpoint import RunError
-from ._config import ConfigError, TrainConfig, VAEConfig, config_from_dict, load_config
+from ._config import ConfigError, TrainConfig, VAEConfig
+from ._config_io import config_from_dict, load_config
 from ._data import Windows, check_dataset, load_windows
 from ._deconvolve import deconvolve
 from ._elbo import Batch, GameObservationModel, LossTerms, Prediction, gaussian_nll, negative_elbo

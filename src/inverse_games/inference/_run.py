@@ -12,7 +12,8 @@ import jax.numpy as jnp
 from ..data import DatasetError, scenario_from_config
 from ..scenarios import AbstractScenario
 from ._checkpoint import RunError, read_leaves, read_run
-from ._config import TrainConfig, VAEConfig, config_from_dict
+from ._config import TrainConfig, VAEConfig
+from ._config_io import config_from_dict
 from ._model import StructuredVAE, initial_noise
 
 

@@ -27,7 +27,8 @@ import numpy as np
 
 from ..data import Dataset, load_dataset
 from ._checkpoint import VERSION, RunError, read_run, save_checkpoint, write_leaves
-from ._config import TrainConfig, VAEConfig, config_from_dict, config_to_dict
+from ._config import TrainConfig, VAEConfig
+from ._config_io import config_from_dict, config_to_dict
 from ._run import upgraded_config
 
 # The step's pieces live in `_train_steps`, the run's setup and state in `_train_setup`;

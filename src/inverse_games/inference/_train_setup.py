@@ -18,7 +18,8 @@ import numpy as np
 
 from ..data import Dataset, scenario_config
 from ._checkpoint import FORMAT, VERSION, RunError, read_leaves
-from ._config import TrainConfig, VAEConfig, config_to_dict
+from ._config import TrainConfig, VAEConfig
+from ._config_io import config_to_dict
 from ._data import check_dataset, dataset_fingerprint, load_windows
 from ._model import StructuredVAE, initial_noise
 from ._run import upgraded_config
