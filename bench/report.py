@@ -76,49 +76,9 @@ def main() -> None:
                 f"smallest distance {row['min_distance']:.4f}, failed steps "
                 f"{row['failed_steps']} in {row['episodes_with_failures']} episodes | |"
             )
-    vae_path = RESULTS / "vae.json"
-    if vae_path.exists():
-        vae = json.loads(vae_path.read_text())
-        p = vae["plateau"]
-        check = "met" if p["plateau_check"] else "NOT met"
-        print(
-            f"| `inverse-games train`, 700-episode intersection, to the validation plateau "
-            f"(`train_to_plateau_min`) | {vae['train_to_plateau_min']:.1f} min (epoch "
-            f"{p['epoch']} of {p['epochs_run']}; long-run rule {check}: last 20% improve "
-            f"{100 * p['last_20pct_improvement']:.2f}%) | <= 60 |"
-        )
-        print(
-            f"| 1000 posterior samples, one window (`posterior_1000_ms`) | "
-            f"{vae['posterior_1000_ms']:.3g} ms float32, "
-            f"{vae['posterior_1000_ms_float64']:.3g} ms float64 | <= 1 |"
-        )
-        st = vae["train_step"]
-        print(
-            f"| one training step, batch 128 (`train_step_ms`) | warm-start cache "
-            f"{st['warm']['ms']:.0f} ms ({st['warm']['iterations_mean']:.1f} Newton iterations), "
-            f"from zeros {st['cold']['ms']:.0f} ms ({st['cold']['iterations_mean']:.1f}) | |"
-        )
-        print(
-            f"| training solves not converged, masked (`failed_solve_fraction`) | "
-            f"{vae['failed_solve_fraction']:.4f} | |"
-        )
-        print(
-            f"| mass on the true goal's mode, mean abs. error against the exact posterior "
-            f"(`true_mode_mass_abs_error`, {vae['windows']} windows) | "
-            f"{vae['true_mode_mass_abs_error']:.3f} | <= 0.05 |"
-        )
-        print(
-            f"| energy distance to the exact posterior (`posterior_energy_distance`) | "
-            f"{vae['posterior_energy_distance']:.4f} (true prior: "
-            f"{vae['prior_energy_distance_to_exact']:.4f}) | |"
-        )
-        w = ", ".join(
-            f"{n} {lw:.2f} (true {tw:.2f})"
-            for n, lw, tw in zip(
-                vae["mode_names"], vae["prior_mode_weights"], vae["true_mode_weights"], strict=True
-            )
-        )
-        print(f"| learned prior's mode weights (`prior_mode_weights`) | {w} | |")
+    for vae_name in ("vae.json", "vae_elbo.json"):
+        if (RESULTS / vae_name).exists():
+            vae_rows(json.loads((RESULTS / vae_name).read_text()), vae_name)
     ev_path = RESULTS / "evaluate.json"
     if ev_path.exists():
         ev = json.loads(ev_path.read_text())
@@ -151,6 +111,60 @@ def main() -> None:
             f"{row['max_abs_control_difference']:.1e}, nashopt residual "
             f"{row['norm_residual']:.1e}) | |"
         )
+
+
+def vae_rows(vae: dict, name: str) -> None:
+    """The belief's rows: the default training (vae.json) or the paper's (vae_elbo.json)."""
+    p = vae["plateau"]
+    what = "default (episodes)" if name == "vae.json" else "paper's (ELBO)"
+    if p.get("method") == "episodes":
+        how = "one pass"
+    else:
+        check = "met" if p["plateau_check"] else "NOT met"
+        how = f"epoch {p['epoch']} of {p['epochs_run']}; long-run rule {check}"
+    print(
+        f"| `inverse-games train`, {what}, 700-episode intersection "
+        f"(`train_to_plateau_min`) | {vae['train_to_plateau_min']:.1f} min ({how}) | <= 60 |"
+    )
+    print(
+        f"| 1000 posterior samples, one window (`posterior_1000_ms`) | "
+        f"{vae['posterior_1000_ms']:.3g} ms float32, "
+        f"{vae['posterior_1000_ms_float64']:.3g} ms float64 | <= 1 |"
+    )
+    if "train_step" in vae:
+        st = vae["train_step"]
+        print(
+            f"| one training step, batch 128 (`train_step_ms`) | warm-start cache "
+            f"{st['warm']['ms']:.0f} ms ({st['warm']['iterations_mean']:.1f} Newton "
+            f"iterations), from zeros {st['cold']['ms']:.0f} ms "
+            f"({st['cold']['iterations_mean']:.1f}) | |"
+        )
+    if "failed_solve_fraction" in vae:
+        print(
+            f"| training solves not converged, masked (`failed_solve_fraction`) | "
+            f"{vae['failed_solve_fraction']:.4f} | |"
+        )
+    rows = [
+        ("worst prior mode-mean error, prior stds", "prior_mode_mean_error_std", "<= 1.0"),
+        ("learned vs true prior, energy distance", "prior_energy_distance", "<= 0.01"),
+        ("posterior mean to the true goal, late windows", "posterior_mean_rmse_late", "<= 0.03"),
+        ("posterior vs exact, energy distance", "posterior_energy_distance", "<= 0.05"),
+        ("mass on the true goal's mode vs exact", "true_mode_mass_abs_error", "<= 0.02"),
+    ]
+    for label, key, target in rows:
+        if key not in vae:
+            continue
+        extra = ""
+        if key == "posterior_mean_rmse_late" and "exact_posterior_mean_rmse_late" in vae:
+            extra = f" (exact posterior: {vae['exact_posterior_mean_rmse_late']:.3f})"
+        print(f"| {label} (`{key}`) | {vae[key]:.4f}{extra} | {target} |")
+    w = ", ".join(
+        f"{n} {lw:.2f} (true {tw:.2f})"
+        for n, lw, tw in zip(
+            vae["mode_names"], vae["prior_mode_weights"], vae["true_mode_weights"], strict=True
+        )
+    )
+    print(f"| learned prior's mode weights (`prior_mode_weights`) | {w} | each within 0.05 |")
 
 
 if __name__ == "__main__":

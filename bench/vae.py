@@ -1,31 +1,40 @@
 """Structured-VAE benchmark on the paper's 700-episode intersection dataset.
 
-Writes bench/results/vae.json with
-- train_to_plateau_min: whole-process wall minutes of `inverse-games train` (default
-  model and schedule, bench/configs/vae_intersection.toml) until the validation loss has
-  closed 99% of the gap between its first-epoch value and the best value of the run;
-  `plateau_check` says whether the run was long enough (its last 20% of epochs improve
-  the best value by less than 0.5%). The model of that epoch is the one evaluated below.
+Writes bench/results/vae.json for the default training (`--method episodes`) and
+bench/results/vae_elbo.json for the paper's (`--method elbo`: the ELBO through the solver,
+bench/configs/vae_intersection.toml) with
+- train_to_plateau_min: whole-process wall minutes of `inverse-games train` until the
+  model. The episodes method makes its model in one pass: the whole process. For the
+  ELBO, until the validation loss has closed 99% of the gap between its first-epoch value
+  and the best value of the run; `plateau_check` says whether the run was long enough
+  (its last 20% of epochs improve the best value by less than 0.5%), and the model of
+  that epoch is the one evaluated. With `--run pretrained:NAME` the shipped model is
+  evaluated as it is, on the dataset it was trained on (checked by its fingerprint), and
+  the time is the one its run.json recorded (`train_time_source` says so).
 - posterior_1000_ms: 1000 posterior samples for one window (encoder once, decoder 1000
   times, jitted), median of 200 calls after warm-up, with the float32 copy of the model
   (`model.astype(jnp.float32)`, the real-time sampler); `posterior_1000_ms_float64` the
   same in float64.
-- train_step_ms: one training step at batch 128 (solves, gradients, Adam), median over
-  batches, with the warm-start cache of the finished run and from zeros; the mean Newton
-  iterations of each.
-- failed_solve_fraction: training solves that did not converge (masked), over the run and
-  at the plateau epoch.
-- posterior quality over `--windows` held-out windows against the exact Bayesian
-  posterior (true prior x the game likelihood on a `--grid`^2 grid of goals,
-  `reference_posteriors`, cached next to the dataset): `posterior_energy_distance` (mean
-  over windows; also the prior's, for scale), `true_mode_mass_abs_error` (mean |learned -
-  exact| mass on the true goal's mode), `prior_mode_weights` / means of the learned
-  prior against the true mixture.
+- ELBO only: train_step_ms, one training step at batch 128 (solves, gradients, Adam),
+  median over batches, with the warm-start cache of the finished run and from zeros; the
+  mean Newton iterations of each; failed_solve_fraction, training solves that did not
+  converge (masked), over the run and at the plateau epoch.
+- the learned prior against the true one, likelihood-free: `prior_energy_distance` (two
+  samples of the true prior give `prior_energy_distance_true_vs_true`),
+  `prior_mode_weights`, `prior_mode_mean_error_std` (each mode's mean error in that
+  mode's prior standard deviations, max over modes).
+- the posterior against the true goals on every validation window
+  (`posterior_mean_rmse_{early,late}_all`, late = start >= 30) and against the exact
+  Bayesian posterior (true prior x the game likelihood on a `--grid`^2 grid of goals,
+  `reference_posteriors`, cached next to the run) on `--windows` of them, half early and
+  half late: `posterior_energy_distance` (mean over windows; the true prior's for scale),
+  `true_mode_mass_abs_error` (mean |learned - exact| mass on the true goal's mode), and
+  the posterior means' RMSE to the true goals beside the exact posterior's.
 Figures go to docs/img/.
 
-Usage: python bench/vae.py [--data DIR] [--run DIR] [--windows 100] [--grid 64]
-(the dataset and the run are made if missing: about 1.5 min and 25-30 min on 2 cores; the
-reference about 15 s per window).
+Usage: python bench/vae.py [--method episodes|elbo] [--data DIR] [--run DIR|pretrained:NAME]
+[--windows 60] [--grid 96] (the dataset and the run are made if missing: about 1.5 min,
+and 55 min (episodes) or 50 min (ELBO) on 2 cores; the reference about 15 s per window).
 """
 
 from __future__ import annotations
@@ -46,7 +55,8 @@ import numpy as np  # noqa: E402
 
 from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
-from inverse_games.inference import load_run, load_windows  # noqa: E402
+from inverse_games.inference import load_run, load_windows, pretrained  # noqa: E402
+from inverse_games.inference._data import dataset_fingerprint  # noqa: E402
 from inverse_games.inference._metrics import (  # noqa: E402
     components,
     energy_distance,
@@ -66,7 +76,6 @@ from inverse_games.scenarios import Intersection  # noqa: E402
 
 HERE = Path(__file__).parent
 RESULTS = HERE / "results"
-IMG = HERE.parent / "docs" / "img"
 CONFIG = HERE / "configs" / "vae_intersection.toml"
 NOISE = 0.01  # the dataset's sensor noise (scenario units): its likelihood's too
 LATE = 30  # windows starting at step 30 or later are "late"
@@ -81,13 +90,14 @@ def ensure_dataset(folder: Path) -> None:
     )
 
 
-def ensure_run(data: Path, run: Path) -> dict:
+def ensure_run(data: Path, run: Path, method: str) -> dict:
     """Train with the command (whole process timed) unless the run is already there."""
     timing = run / "bench_timing.json"
     if timing.is_file():
         return json.loads(timing.read_text())
-    cmd = ["inverse-games", "train", "--data", str(data), "--out", str(run)]
-    cmd += ["--config", str(CONFIG), "--quiet"]
+    cmd = ["inverse-games", "train", "--data", str(data), "--out", str(run), "--quiet"]
+    if method == "elbo":
+        cmd += ["--config", str(CONFIG)]
     print("running", " ".join(cmd))
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
@@ -293,41 +303,68 @@ def quality(run, dataset, n_windows: int, grid: int, cache: Path) -> tuple[dict,
     return out, chosen, ref
 
 
+def open_run(args, dataset) -> tuple[object, object, dict]:
+    """(the model's run, the finished run, how long training took) for `--run`."""
+    if str(args.run).startswith("pretrained:"):
+        final = pretrained(str(args.run).split(":", 1)[1])
+        trained_on = final.info["dataset"]["shards_sha256"]
+        if dataset_fingerprint(dataset)["shards_sha256"] != trained_on:
+            sys.exit(f"{args.data} is not the dataset {args.run} was trained on")
+        last = final.history[-1]
+        if last.get("method") == "episodes":
+            seconds = last["episode_fit_s"] + final.info["wall_s"]
+            p = {"epoch": 1, "epochs_run": 1, "minutes": seconds / 60, "method": "episodes"}
+        else:
+            p = plateau(final.history, final.history[-1]["wall_s"])
+        p["train_time_source"] = f"{args.run}'s run.json (its recorded wall time)"
+        return final, final, p
+    timing = ensure_run(args.data, args.run, args.method)
+    final = load_run(args.run)
+    if final.history[-1].get("method") == "episodes":
+        # One pass, no epochs: the time to the model is the whole process.
+        minutes = timing["process_s"] / 60
+        p = {"epoch": 1, "epochs_run": 1, "minutes": minutes, "method": "episodes"}
+        return final, final, p
+    p = plateau(final.history, timing["process_s"])
+    return load_run(args.run, epoch=p["epoch"]), final, p
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument(
         "--data", type=Path, default=HERE / "data" / f"intersection-700-noise{NOISE}"
     )
-    parser.add_argument("--run", type=Path, default=HERE / "data" / "vae-intersection")
+    parser.add_argument("--method", choices=["episodes", "elbo"], default="episodes")
+    parser.add_argument("--run", default=None, help="run folder, or pretrained:NAME")
     parser.add_argument("--windows", type=int, default=60)
     parser.add_argument("--grid", type=int, default=96)
     args = parser.parse_args()
+    pre = args.run is not None and str(args.run).startswith("pretrained:")
+    if args.run is None:
+        args.run = HERE / "data" / f"vae-intersection-{args.method}"
+    elif not pre:
+        args.run = Path(args.run)
+    out_name = "vae.json" if args.method == "episodes" else "vae_elbo.json"
     sys.path.insert(0, str(HERE))
     from solver import machine
 
     ensure_dataset(args.data)
-    timing = ensure_run(args.data, args.run)
     dataset = load_dataset(args.data)
-    final = load_run(args.run)
+    run, final, p = open_run(args, dataset)
     history = final.history
     episodes = history[-1].get("method") == "episodes"
-    if episodes:
-        # One pass, no epochs: the time to the model is the whole process.
-        minutes = timing["process_s"] / 60
-        p = {"epoch": 1, "epochs_run": 1, "minutes": minutes, "method": "episodes"}
-        run = final
-        print(f"episodes method: {minutes:.1f} min")
-    else:
-        p = plateau(history, timing["process_s"])
-        run = load_run(args.run, epoch=p["epoch"])
-        print(f"plateau: epoch {p['epoch']} of {p['epochs_run']}, {p['minutes']:.1f} min")
+    if episodes != (args.method == "episodes"):
+        sys.exit(f"{args.run} was not trained with the {args.method} method")
+    print(f"{args.method}: {p['minutes']:.1f} min to the model (epoch {p['epoch']})")
+    cache_dir = HERE / "data" / f"vae-reference-{args.method}" if pre else args.run
+    cache_dir.mkdir(parents=True, exist_ok=True)
     y = jnp.asarray(load_windows(dataset, "val").observations[0])
     post_ms = time_posterior(run.model, y)
     post32_ms = time_posterior(run.model.astype(jnp.float32), y.astype(jnp.float32))
     print(f"posterior_1000_ms float64 {post_ms:.3f}, float32 {post32_ms:.3f}")
     q = prior_quality(run)
     post, chosen, ref = quality(
-        run, dataset, args.windows, args.grid, args.run / f"reference-{args.grid}.npz"
+        run, dataset, args.windows, args.grid, cache_dir / f"reference-{args.grid}.npz"
     )
     q.update(post)
     print(json.dumps(q, indent=1))
@@ -345,7 +382,7 @@ def main() -> int:
             k: history[-1][k]
             for k in ("episodes_used", "episodes_fitted", "episode_fit_s", "prior", "val_loss")
         }
-    else:
+    elif not pre:  # the shipped run has no optimiser state to time steps from
         steps = time_train_steps(args.run, final, dataset)
         print(f"train_step_ms {steps}")
         failed = np.array([h["train_failed_fraction"] for h in history])
@@ -362,72 +399,14 @@ def main() -> int:
             }
         )
     RESULTS.mkdir(exist_ok=True)
-    with atomic_path(RESULTS / "vae.json") as tmp:
+    with atomic_path(RESULTS / out_name) as tmp:
         tmp.write_text(json.dumps(result, indent=2))
-    figures(run, final, dataset, chosen, ref)
-    print(f"wrote {RESULTS / 'vae.json'}")
+    from _vae_figures import figures
+
+    prefix = "vae_" if episodes else "vae_elbo_"
+    figures(run, final, dataset, chosen, ref, prefix, cache_dir, args.grid)
+    print(f"wrote {RESULTS / out_name}")
     return 0
-
-
-def figures(run, final, dataset, chosen, ref) -> None:
-    from inverse_games.viz import (
-        plot_learned_prior,
-        plot_learning_curve,
-        plot_likelihood_landscape,
-        plot_posterior_snapshots,
-    )
-
-    IMG.mkdir(parents=True, exist_ok=True)
-    scenario = run.scenario
-    mixture = scenario.hidden_prior
-    if final.history[-1].get("method") != "episodes":  # one pass: no learning curve
-        plot_learning_curve(final.history, IMG / "vae_learning_curve.png")
-    true = jax.vmap(lambda k: mixture.sample(key=k))(jax.random.split(jax.random.PRNGKey(3), 4000))
-    learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(4))
-    plot_learned_prior(scenario, learned, true, IMG / "vae_prior.png")
-    # Snapshots of the first left-turn validation episode.
-    windows = load_windows(dataset, "val", skip_failed=False)
-    left = [
-        e
-        for e in np.unique(windows.episode)
-        if mixture.component(jnp.asarray(windows.truth[windows.episode == e][0])) == 0
-    ]
-    e = int(left[0])
-    rows = {
-        int(s): i
-        for i, s in zip(
-            np.nonzero(windows.episode == e)[0], windows.start[windows.episode == e], strict=True
-        )
-    }
-    steps = [0, 15, 30, 45]
-    samples = [
-        np.asarray(
-            run.model.sample_posterior(
-                windows.observations[rows[k]], 1000, key=jax.random.PRNGKey(k)
-            )
-        )
-        for k in steps
-    ]
-    eps = dataset.episodes("val")
-    idx = int(np.nonzero(eps["episode"] == e)[0][0])
-    plot_posterior_snapshots(
-        scenario,
-        eps["states"][idx],
-        [k + scenario.horizon for k in steps],
-        samples,
-        windows.truth[rows[0]],
-        IMG / "vae_posterior.png",
-        window=scenario.horizon,
-    )
-    # Likelihood landscape of the first reference window.
-    plot_likelihood_landscape(
-        scenario,
-        ref.points,
-        ref.shape,
-        -ref.log_likelihood[0],
-        chosen.truth[0],
-        IMG / "vae_likelihood.png",
-    )
 
 
 if __name__ == "__main__":

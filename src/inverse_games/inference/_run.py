@@ -162,7 +162,7 @@ def pretrained(name: str = "intersection") -> TrainedRun:
     --seed 0`, default sensor noise 0.01): prior deconvolved from the 517 of 540 training
     episodes whose closed-loop replays fitted, encoder fitted on windows of 1000 episodes
     simulated from it; 56 minutes on 2 cores (shared with other jobs). Its figures are in
-    bench/results/vae_episodes.json and docs/belief.md: its prior and posterior sit where
+    bench/results/vae.json and docs/belief.md: its prior and posterior sit where
     the exact ones do.
 
     `"intersection-elbo"`: the paper's training (the ELBO through the solver,
