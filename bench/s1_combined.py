@@ -16,6 +16,10 @@ Planners of the base folder can be renamed (`--rename OLD=NEW`, e.g. the old def
 B-PinE), and those of the extra folders (`--rename-extra OLD=NEW`), so that every row
 is named by what the planner is today.
 
+`--more-extra FOLDER` adds planners run later on the `--more` trials (a plain study
+folder on the same `trial_ids`, bench/configs/s1_more_exact.toml), paired as the extra
+folders are: its GT rows must equal the `--more` folders'.
+
 `--more FOLDER` adds trials: a plain study folder (`inverse-games evaluate --config`
 with `trial_ids`, bench/configs/s1_more.toml) of further S1 trials of the same
 randomisation, screened past the base's (`bench/s1_more.py`), run with the base's
@@ -33,7 +37,7 @@ the S1 study's. `tar xzf ... -C bench/data` each, then
         --rename-extra B-PinE=B-PinE+tracked --rename-extra B-PinE+observed=B-PinE
 
 Usage: python bench/s1_combined.py BASE EXTRA [EXTRA ...] [--rename B-PinE=B-PinE+nomerge]
-       [--rename-extra OLD=NEW] [--more FOLDER] [--reference B-PinE]
+       [--rename-extra OLD=NEW] [--more FOLDER] [--more-extra FOLDER] [--reference B-PinE]
 """
 
 from __future__ import annotations
@@ -52,24 +56,28 @@ def _rows(folder: Path) -> list[dict]:
     return read_trials_csv(folder / "study" / "trials.csv")
 
 
-def join(rows, gt, seen, extra_rows, extra, rename) -> None:
+def join(rows, gt, seen, extra_rows, extra, rename, same_batches=True) -> float:
     """Append `extra_rows` (from folder `extra`, planners renamed by `rename`) to `rows`:
-    their GT rows must equal `gt`'s (the same trials in the same batches), and no trial
-    and planner may come twice (`seen`, updated)."""
+    their GT rows must equal `gt`'s (the same trials in the same batches; with
+    `same_batches=False`, the same trials in the same group, batched otherwise), and no
+    trial and planner may come twice (`seen`, updated). Returns the largest difference
+    of GT's minimum distance."""
+    worst = 0.0
     for r in extra_rows:
         r = {**r, "planner": rename.get(r["planner"], r["planner"])}
         if r["planner"] == "GT":
             ref = gt.get(r["trial"])
-            if ref is None or (r["min_distance"], r["group"]) != (
-                ref["min_distance"],
-                ref["group"],
-            ):
+            if ref is None or r["group"] != ref["group"]:
+                raise SystemExit(f"{extra}: GT of trial {r['trial']} differs: other trials")
+            worst = max(worst, abs(r["min_distance"] - ref["min_distance"]))
+            if same_batches and r["min_distance"] != ref["min_distance"]:
                 raise SystemExit(f"{extra}: GT of trial {r['trial']} differs: other batches")
             continue
         if (r["trial"], r["planner"]) in seen:
             raise SystemExit(f"{extra}: {r['planner']} of trial {r['trial']} twice")
         seen.add((r["trial"], r["planner"]))
         rows.append(r)
+    return worst
 
 
 def combine(
@@ -79,6 +87,7 @@ def combine(
     reference: str,
     more=(),
     rename_extra: dict[str, str] | None = None,
+    more_extra=(),
 ):
     rows = [{**r, "planner": rename.get(r["planner"], r["planner"])} for r in _rows(base)]
     rename_extra = rename_extra or {}
@@ -99,6 +108,16 @@ def combine(
         if {r["trial"] for r in added} & set(gt):
             raise SystemExit(f"{folder}: holds trials of {base}")
         rows += added
+        seen |= {(r["trial"], r["planner"]) for r in added}
+    # Planners run later on the `--more` trials: their GT rows must be the `--more` ones.
+    gt_more = {r["trial"]: r for r in rows if r["planner"] == "GT" and r["trial"] not in gt}
+    gt_gap = {}
+    for folder in more_extra:
+        # Other lockstep batches (chunks of 6, not 12 trials padded to 50): the same
+        # trials and groups, GT's arithmetic differing in the last bits or, where a
+        # solve lands elsewhere, more (recorded).
+        added = read_trials_csv(folder / "trials.csv")
+        gt_gap[str(folder)] = join(rows, gt_more, seen, added, folder, rename_extra, False)
     source = f"the smallest GT minimum distance of all {group['screened']} screened trials"
     summary = summarise(
         rows, threshold=group["threshold"], reference=reference, threshold_source=source
@@ -107,7 +126,10 @@ def combine(
     out = {
         "trials": s1["GT"]["trials"],
         "reference": reference,
-        "sources": [str(base)] + [str(e) for e in extras] + [str(m) for m in more],
+        "sources": [str(base)]
+        + [str(e) for e in extras]
+        + [str(m) for m in more]
+        + [str(m) for m in more_extra],
         "renamed": rename,
         "renamed_extra": rename_extra,
         "planners": {
@@ -117,6 +139,8 @@ def combine(
         "paired": {p: s["paired"] for p, s in s1.items() if "paired" in s},
         "other_group_trials": {g: per["GT"]["trials"] for g, per in summary.items() if g != "S1"},
     }
+    if gt_gap:
+        out["more_extra_gt_min_distance_max_difference"] = gt_gap
     return out, markdown_table(summary)
 
 
@@ -128,10 +152,13 @@ def main() -> None:
     parser.add_argument("--reference", default="B-PinE")
     parser.add_argument("--rename-extra", action="append", default=[])
     parser.add_argument("--more", type=Path, action="append", default=[])
+    parser.add_argument("--more-extra", type=Path, action="append", default=[])
     args = parser.parse_args()
     rename = dict(r.split("=", 1) for r in args.rename)
     extra = dict(r.split("=", 1) for r in args.rename_extra)
-    s1, table = combine(args.base, args.extras, rename, args.reference, args.more, extra)
+    s1, table = combine(
+        args.base, args.extras, rename, args.reference, args.more, extra, args.more_extra
+    )
     path = HERE / "results" / "evaluate.json"
     results = json.loads(path.read_text()) if path.is_file() else {}
     results["s1_study"] = {**results.get("s1_study", {}), **s1}
