@@ -29,7 +29,8 @@ The measured folders: bench/results/s1_study_state.tar.gz (the S1 study),
 bench/results/s1_merge_state.tar.gz (B-PinE with cluster merging, run with
 bench/configs/s1_merge.toml) and bench/results/s1_observed_state.tar.gz (the default
 B-PinE, bench/configs/s1_observed.toml); the last two without the screening, which is
-the S1 study's. `tar xzf ... -C bench/data` each, then
+the S1 study's. bench/results/s1_exact_state.tar.gz holds the exact-belief planner's
+folders (s1-episodes-exact, s1-more-exact), bench/results/s1_more_state.tar.gz s1-more. `tar xzf ... -C bench/data` each, then
 
     python bench/s1_combined.py bench/data/s1-episodes bench/data/s1-merge \
         bench/data/s1-observed --rename B-PinE=B-PinE+nomerge+tracked \
