@@ -11,13 +11,24 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass, field
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _mcp_helpers import (  # noqa: E402
+    INF,
+    JOSEPHY,
+    KOJIMA_SHINDO,
+    MATHIESEN,
+    NASH_COURNOT,
+    NCP_HI,
+    NCP_LO,
+    code,
+    np_residual,
+    solve_jit,
+)
 
-from inverse_games import RESULTS, KKTStructure, SemismoothNewton, solve_mcp
+from inverse_games import RESULTS, solve_mcp
 from inverse_games.solver.mcplib import (
     KS_DEGENERATE,
     KS_NONDEGENERATE,
@@ -27,51 +38,7 @@ from inverse_games.solver.mcplib import (
     nash_cournot,
 )
 from inverse_games.solver.mcplib import NASH5_LITERATURE as NASH_LITERATURE
-from inverse_games.solver.mcplib import get as get_problem
 from inverse_games.solver.mcplib import is_mathiesen_solution as _is_mathiesen_solution
-
-INF = np.inf
-
-
-# --------------------------------------------------------------------------------------
-# Helpers
-# --------------------------------------------------------------------------------------
-
-
-def np_residual(z, f, lower, upper) -> float:
-    """Independent float64 natural residual `|z - clip(z - f, lower, upper)|_inf`."""
-    z = np.asarray(z, dtype=np.float64)
-    f = np.asarray(f, dtype=np.float64)
-    return float(np.max(np.abs(z - np.clip(z - f, lower, upper)), initial=0.0))
-
-
-def code(result) -> np.ndarray:
-    """Integer code of a (possibly batched) `RESULTS` item, for comparisons."""
-    return np.asarray(result._value)
-
-
-@eqx.filter_jit
-def solve_jit(F, lower, upper, z0, theta=None, solver=None, structure=None):
-    """One compilation per (F, shapes, dtype, solver, structure)."""
-    return solve_mcp(
-        F, lower=lower, upper=upper, theta=theta, z0=z0, solver=solver, structure=structure
-    )
-
-
-# --------------------------------------------------------------------------------------
-# Literature problems. Each F is written once against an array namespace `xp`, so the
-# numpy residual uses exactly the formula that the solver sees.
-# --------------------------------------------------------------------------------------
-
-
-# The formulas live in `inverse_games.solver.mcplib` (one definition for the library, these
-# tests and tests/solver/test_mcplib.py).
-KOJIMA_SHINDO = get_problem("kojshin").F
-JOSEPHY = get_problem("josephy").F
-MATHIESEN = get_problem("mathiesen").F
-NASH_COURNOT = get_problem("nash5").F
-
-NCP_LO, NCP_HI = np.zeros(4), np.full(4, INF)
 
 
 def _matches_any(solutions, atol):
@@ -443,98 +410,6 @@ def test_vmap_over_starting_points(par_loop):
         assert int(sol.iterations[i]) == int(ref.iterations)
 
 
-# --------------------------------------------------------------------------------------
-# Invalid input
-# --------------------------------------------------------------------------------------
-
-
-def _simple_F(z, theta):
-    return z - theta
-
-
-_LO4, _HI4 = np.zeros(4), np.ones(4)
-
-
-def _solve_simple(**kw):
-    args = dict(lower=_LO4, upper=_HI4, theta=np.full(4, 0.5), z0=np.zeros(4))
-    args.update(kw)
-    return solve_mcp(_simple_F, **args)
-
-
-simple_jit = jax.jit(lambda lo, up: _solve_simple(lower=lo, upper=up))
-
-
-def test_simple_problem_is_solved():
-    """The problem used for the error tests is itself fine (traced bounds)."""
-    sol = simple_jit(_LO4, _HI4)
-    assert bool(sol.converged)
-    np.testing.assert_allclose(np.asarray(sol.z), 0.5, atol=1e-12)
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        (dict(lower=np.array([0.0, 2.0, 0.0, 0.0])), r"lower > upper .* first at 1"),
-        (dict(lower=np.zeros(3)), r"lower has shape \(3,\), expected \(4,\)"),
-        (dict(upper=np.ones(5)), r"upper has shape \(5,\), expected \(4,\)"),
-        (dict(upper=np.ones((4, 1))), r"upper has shape \(4, 1\)"),
-        (dict(z0=np.zeros((4, 1))), r"z0 must be a 1-D array"),
-        (dict(z0=np.zeros(3)), r"z0 has shape \(3,\), but lower and upper have shape \(4,\)"),
-        (dict(z0=np.array([0.0, np.nan, 0.0, 0.0])), r"z0 contains NaN or inf"),
-        (dict(z0=np.array([0.0, np.inf, 0.0, 0.0])), r"z0 contains NaN or inf"),
-        (dict(theta=np.array([0.5, 0.5, np.nan, 0.5])), r"theta contain NaN or inf"),
-        (dict(theta=np.array([0.5, -np.inf, 0.5, 0.5])), r"theta contain NaN or inf"),
-        (dict(lower=np.array([0.0, np.nan, 0.0, 0.0])), r"lower/upper contain NaN"),
-        (dict(lower=np.array([0.0, INF, 0.0, 0.0]), upper=np.full(4, INF)), r"\+inf"),
-    ],
-    ids=[
-        "lower>upper",
-        "lower-shape",
-        "upper-shape",
-        "upper-2d",
-        "z0-2d",
-        "z0-vs-bounds",
-        "z0-nan",
-        "z0-inf",
-        "theta-nan",
-        "theta-inf",
-        "lower-nan",
-        "lower-plus-inf",
-    ],
-)
-def test_bad_input_raises(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        _solve_simple(**kwargs)
-
-
-def test_nan_in_theta_pytree_leaf_raises():
-    def F(z, theta):
-        return z - theta["a"] * theta["b"]
-
-    theta = {"a": np.full(4, 0.5), "b": np.array([1.0, 1.0, np.nan, 1.0])}
-    with pytest.raises(ValueError, match=r"theta contain NaN or inf"):
-        solve_mcp(F, lower=_LO4, upper=_HI4, theta=theta, z0=np.zeros(4))
-
-
-def test_F_with_wrong_output_shape_raises():
-    with pytest.raises(ValueError, match=r"F\(z, theta\) must return shape \(4,\), got \(3,\)"):
-        solve_mcp(lambda z, th: z[:3] - th[:3], lower=_LO4, upper=_HI4, theta=_HI4, z0=_LO4)
-    with pytest.raises(ValueError, match=r"F\(z, theta\) must return shape \(4,\)"):
-        solve_mcp(lambda z, th: (z, z), lower=_LO4, upper=_HI4, theta=_HI4, z0=_LO4)
-
-
-def test_mismatched_structure_or_wrong_option_types_raise():
-    kkt = KKTStructure(primal_owner=(0, 1), dual_owner=(0,))  # 3 variables, MCP has 4
-    with pytest.raises(ValueError, match=r"KKTStructure describes 2 primal .* 1 multipliers"):
-        _solve_simple(structure=kkt)
-    with pytest.raises(ValueError, match=r"dual_owner"):
-        KKTStructure(primal_owner=(0, 1), dual_owner=(-2,))
-    with pytest.raises(TypeError, match=r"solver must be a SemismoothNewton"):
-        _solve_simple(solver="newton")
-    with pytest.raises(TypeError, match=r"structure must be an AbstractStructure"):
-        _solve_simple(structure="dense")
-
-
 def test_traced_nan_theta_gives_invalid_input():
     th = np.array(PAR_THETAS[0])
     th[0] = np.nan
@@ -550,138 +425,3 @@ def test_traced_nan_z0_gives_invalid_input():
     sol = par_jit(PAR_THETAS[0], z0)
     assert not bool(sol.converged)
     assert sol.result == RESULTS.invalid_input
-
-
-def test_traced_bounds_lower_above_upper_gives_invalid_input():
-    lo = np.zeros(4)
-    lo[2] = 2.0
-    sol = simple_jit(lo, _HI4)
-    assert not bool(sol.converged)
-    assert sol.result == RESULTS.invalid_input
-    # NaN and +inf lower bounds, -inf upper bound: also invalid, not converged.
-    for lo, up in (
-        (np.array([0.0, np.nan, 0.0, 0.0]), _HI4),
-        (np.array([0.0, INF, 0.0, 0.0]), np.full(4, INF)),
-        (_LO4, np.array([1.0, 1.0, -INF, 1.0])),
-    ):
-        sol = simple_jit(lo, up)
-        assert sol.result == RESULTS.invalid_input, (lo, up)
-
-
-# --------------------------------------------------------------------------------------
-# F producing NaN / inf
-# --------------------------------------------------------------------------------------
-
-
-def test_F_undefined_at_start_gives_nonfinite():
-    """Mathiesen at z0 = 0 divides 0/0: reported as nonfinite, never as converged."""
-    sol = solve_jit(MATHIESEN, NCP_LO, NCP_HI, np.zeros(4))
-    assert not bool(sol.converged)
-    assert sol.result == RESULTS.nonfinite
-    assert not np.isfinite(float(sol.residual))
-
-
-def _probe_record():
-    hits = []
-
-    def record(flag):
-        hits.append(bool(flag))
-
-    return hits, record
-
-
-def test_nan_trial_point_is_rejected_and_solve_recovers():
-    """F = log z (z free): the full Newton step from z0 = 5 lands at z < 0, where F is NaN.
-
-    With `KKTStructure` and no multipliers the Newton step is the plain one (no
-    Levenberg-Marquardt damping), so the first trial point is 5 - 5 log 5 < 0. The line
-    search must reject it and the solve still converge to z = 1.
-    """
-    hits, record = _probe_record()
-
-    def F(z, theta):
-        jax.debug.callback(record, jnp.any(z < 0))
-        return jnp.log(z)
-
-    sol = solve_mcp(
-        F,
-        lower=np.array([-INF]),
-        upper=np.array([INF]),
-        z0=np.array([5.0]),
-        structure=KKTStructure(primal_owner=(0,), dual_owner=()),
-    )
-    assert any(hits)  # a NaN trial point really occurred
-    assert bool(sol.converged), sol.result
-    np.testing.assert_allclose(np.asarray(sol.z), [1.0], atol=1e-10)
-
-
-def test_F_with_nan_region_and_no_solution_is_not_converged():
-    """F = sqrt(z) + 1 >= 1 on z >= 0 and NaN for z < 0, z free: there is no solution."""
-    hits, record = _probe_record()
-
-    def F(z, theta):
-        jax.debug.callback(record, jnp.any(z < 0))
-        return jnp.sqrt(z) + 1.0
-
-    sol = solve_mcp(F, lower=np.array([-INF]), upper=np.array([INF]), z0=np.array([1.0]))
-    assert any(hits)  # the NaN region was probed
-    assert not bool(sol.converged)
-    assert sol.result in (RESULTS.line_search_failed, RESULTS.max_iterations_reached)
-    assert np.all(np.isfinite(np.asarray(sol.z)))
-    assert float(sol.residual) >= 1.0 - 1e-6  # |F| >= 1 everywhere it is defined
-
-
-def test_F_nan_everywhere_is_nonfinite_under_jit():
-    def F(z, theta):
-        return jnp.log(-1.0 - z**2) * theta
-
-    sol = jax.jit(lambda th: solve_mcp(F, lower=_LO4, upper=_HI4, theta=th, z0=np.zeros(4)))(
-        jnp.ones(4)
-    )
-    assert not bool(sol.converged)
-    assert sol.result == RESULTS.nonfinite
-
-
-# --------------------------------------------------------------------------------------
-# Iteration limits
-# --------------------------------------------------------------------------------------
-
-
-def test_max_iterations_one_reports_max_iterations_reached():
-    full = solve_jit(KOJIMA_SHINDO, NCP_LO, NCP_HI, np.zeros(4))
-    assert bool(full.converged) and int(full.iterations) > 1
-    one = SemismoothNewton(max_iterations=1)
-    sol = solve_jit(KOJIMA_SHINDO, NCP_LO, NCP_HI, np.zeros(4), solver=one)
-    assert sol.result == RESULTS.max_iterations_reached
-    assert not bool(sol.converged)
-    assert int(sol.iterations) == 1
-    z = np.asarray(sol.z)
-    assert np_residual(z, kojima_shindo(z, np), np.zeros(4), np.full(4, INF)) > 1e-3
-
-
-def test_max_iterations_zero_returns_start():
-    zero = SemismoothNewton(max_iterations=0)
-    sol = solve_jit(KOJIMA_SHINDO, NCP_LO, NCP_HI, np.ones(4), solver=zero)
-    assert sol.result == RESULTS.max_iterations_reached
-    assert not bool(sol.converged)
-    assert int(sol.iterations) == 0
-    np.testing.assert_array_equal(np.asarray(sol.z), np.ones(4))
-
-
-def test_looser_atol_stops_earlier_but_within_tolerance():
-    tens = np.full(4, 10.0)
-    tight = solve_jit(JOSEPHY, NCP_LO, NCP_HI, tens)
-    loose = solve_jit(JOSEPHY, NCP_LO, NCP_HI, tens, solver=SemismoothNewton(atol=1e-3))
-    assert bool(loose.converged)
-    assert int(loose.iterations) < int(tight.iterations)
-    z = np.asarray(loose.z)
-    assert np_residual(z, josephy(z, np), np.zeros(4), np.full(4, INF)) <= 1e-3
-
-
-@pytest.mark.parametrize(
-    "kwargs",
-    [dict(atol=0.0), dict(max_iterations=-1), dict(shrink=1.0), dict(armijo=0.6)],
-)
-def test_bad_solver_configuration_raises(kwargs):
-    with pytest.raises(ValueError):
-        SemismoothNewton(**kwargs)
