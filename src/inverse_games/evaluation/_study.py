@@ -248,12 +248,13 @@ def run_study(
         workers: chunks simulated at once, in worker processes (or Ray CPUs with
             `ray_address="local"`).
         ray_address: run the chunks as Ray tasks (see `inverse_games._parallel`).
-        progress: a progress bar over chunks.
-        compilation_cache: worker processes keep their XLA compilations in
-            `out/jax-cache` (`jax_compilation_cache_dir`), so that a worker loads what
-            another one compiled, and a resumed study compiles nothing again (a worker
-            pays about 4 minutes of compilation on its first chunk on 2 cores). The
-            cached programs are the same programs: results do not change.
+        progress: a progress bar over the simulation steps.
+        compilation_cache: worker processes keep their XLA compilations in this
+            process's `jax_compilation_cache_dir` if it has one (the `inverse-games`
+            command's, `enable_compile_cache`), else in `out/jax-cache`, so that a
+            worker loads what another one compiled, and a resumed study compiles nothing
+            again (a worker pays about 4 minutes of compilation on its first chunk on 2
+            cores). The cached programs are the same programs: results do not change.
         threshold_source: where a given `config.collision_threshold` comes from, in
             words (kept in `study.json` and `summary.json`).
 
@@ -317,7 +318,10 @@ def run_study(
         if bar is not None and ray_address is not None:  # Ray tasks report no steps
             bar.update(per_chunk)
 
-    cache = (str(out / "jax-cache"), os.getpid()) if compilation_cache else None
+    # The process's own persistent cache when it has one (every `inverse-games` command
+    # does: a new study then loads what earlier ones compiled), else one in the folder.
+    folder = jax.config.jax_compilation_cache_dir or str(out / "jax-cache")
+    cache = (folder, os.getpid()) if compilation_cache else None
     tasks = [(scenario, run.model, config.to_dict(), i, cache) for i in todo]
     tic = time.perf_counter()
     try:
