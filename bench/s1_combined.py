@@ -30,12 +30,18 @@ bench/results/s1_merge_state.tar.gz (B-PinE with cluster merging, run with
 bench/configs/s1_merge.toml) and bench/results/s1_observed_state.tar.gz (the default
 B-PinE, bench/configs/s1_observed.toml); the last two without the screening, which is
 the S1 study's. bench/results/s1_exact_state.tar.gz holds the exact-belief planner's
-folders (s1-episodes-exact, s1-more-exact), bench/results/s1_more_state.tar.gz s1-more. `tar xzf ... -C bench/data` each, then
+folders (s1-episodes-exact, s1-more-exact), bench/results/s1_more_state.tar.gz s1-more.
+`tar xzf ... -C bench/data` each, then
 
     python bench/s1_combined.py bench/data/s1-episodes bench/data/s1-merge \
-        bench/data/s1-observed --rename B-PinE=B-PinE+nomerge+tracked \
+        bench/data/s1-observed bench/data/s1-episodes-exact \
+        --rename B-PinE=B-PinE+nomerge+tracked \
         --rename B-PinE+divergence=B-PinE+nomerge+tracked+divergence ... \
-        --rename-extra B-PinE=B-PinE+tracked --rename-extra B-PinE+observed=B-PinE
+        --rename-extra B-PinE=B-PinE+tracked --rename-extra B-PinE+observed=B-PinE \
+        --more bench/data/s1-more/study --more-extra bench/data/s1-more-exact/study
+
+(the `...` renames every other B-PinE option of the first folder the same way, as
+evaluate.json's `s1_study.renamed` records).
 
 Usage: python bench/s1_combined.py BASE EXTRA [EXTRA ...] [--rename B-PinE=B-PinE+nomerge]
        [--rename-extra OLD=NEW] [--more FOLDER] [--more-extra FOLDER] [--reference B-PinE]
