@@ -41,12 +41,6 @@ class CompileAwareBar:
     def total(self) -> int:
         return self.bar.total
 
-    def set_postfix_str(self, text: str) -> None:
-        self.bar.set_postfix_str(text)
-
-    def write(self, text: str) -> None:
-        self.bar.write(text)
-
     def close(self) -> None:
         self.bar.close()
 

@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._compile_cache import enable_compile_cache
 from .._io import atomic_path
 from .._parallel import report_progress, run_tasks
 from .._progress import progress_bar
@@ -142,20 +143,10 @@ def _chunk_task(scenario, model, config_dict, index, cache=None):
     `(folder, pid of the study's process)` or `None`; the cache is used in worker
     processes only (the study's own process has compiled, and keeps, its own setting)."""
     if cache is not None and os.getpid() != cache[1]:
-        _use_compilation_cache(cache[0])
+        # A fresh worker has compiled nothing yet, so the setting takes effect; a folder
+        # that cannot be made leaves the cache off (it only saves time).
+        enable_compile_cache(cache[0])
     return run_chunk(scenario, model, StudyConfig(**_from_dict(config_dict)), index)
-
-
-def _use_compilation_cache(path: str) -> None:
-    """Keep this process's XLA compilations (those over a second) in folder `path`, for
-    the other workers and for a resumed study. Takes effect in a process that has not
-    compiled anything yet (a fresh worker); elsewhere JAX keeps its own setting. A
-    folder that cannot be made leaves the cache off: it only saves time."""
-    try:
-        Path(path).mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return
-    jax.config.update("jax_compilation_cache_dir", str(path))
 
 
 def _from_dict(d: dict) -> dict:
