@@ -12,10 +12,14 @@ Writes bench/results/scale.json with, measured side by side in one run on this m
   study filled; target <= 3 for the second. `study_12_trials_chunks` says how the
   trials were split (12 trials on 2 workers: 2 chunks).
 
-Not measured yet (the sharded training and batched solves are not built):
-`train_step_speedup_all_devices`, `batch_speedup_all_devices`.
+- train_step_ms / batch_games_per_s, each `{"1": .., "all": ..}`, and their ratios
+  `train_step_speedup_all_devices` / `batch_speedup_all_devices` (targets >= 1.6): one ELBO
+  training step of 128 windows (512 solves, from zeros) and 1024 cold intersection games,
+  in two fresh processes, with one CPU device and with one per core
+  (`$INVERSE_GAMES_CPU_DEVICES`; bench/_scale_devices.py).
 
-Usage: python bench/scale.py [--out DIR] (about 10 minutes on 2 cores)
+Usage: python bench/scale.py [--out DIR] [--part all|cli|devices] (about 15 minutes on 2
+cores; one part keeps the other's figures from the existing scale.json)
 """
 
 from __future__ import annotations
@@ -67,29 +71,78 @@ def timed_command(cmd: list[str], env: dict) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", type=Path, default=HERE / "data" / "scale")
+    parser.add_argument("--part", choices=("all", "cli", "devices"), default="all")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from solver import machine
 
-    if args.out.exists():
-        shutil.rmtree(args.out)
-    args.out.mkdir(parents=True)
-    env = {**os.environ, "INVERSE_GAMES_COMPILE_CACHE": str(args.out / "cache")}
+    out = HERE / "results" / "scale.json"
+    result = json.loads(out.read_text()) if out.is_file() and args.part != "all" else {}
+    result["machine"] = machine()
+    if args.part in ("all", "cli"):
+        result.update(cli_figures(args.out))
+    if args.part in ("all", "devices"):
+        result.update(device_figures(args.out))
+    result.pop("not_measured", None)
+    print(json.dumps(result, indent=1))
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+def device_figures(folder: Path) -> dict:
+    """One device against one per core, each in a fresh process (module doc)."""
+    from inverse_games import _devices
+    from inverse_games.data import generate_dataset
+    from inverse_games.scenarios import Intersection
+
+    data = folder / "devices-data"
+    generate_dataset(Intersection(), data, episodes=12, seed=0, workers=1)
+    sides = {}
+    for name, count in (("1", 1), ("all", _devices.core_count())):
+        env = {**os.environ, _devices.ENV: str(count), "INVERSE_GAMES_COMPILE_CACHE": "off"}
+        env.pop("XLA_FLAGS", None)
+        done = subprocess.run(
+            [sys.executable, str(HERE / "_scale_devices.py"), str(data)],
+            env=env, capture_output=True, text=True,
+        )  # fmt: skip
+        if done.returncode != 0:
+            sys.exit(f"_scale_devices.py with {count} device(s) failed:\n{done.stderr[-3000:]}")
+        sides[name] = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"{count} device(s): {sides[name]}")
+    return {
+        "devices_all": sides["all"]["devices"],
+        "train_step_ms": {k: v["train_step_ms"] for k, v in sides.items()},
+        "train_step_loss": {k: v["train_step_loss"] for k, v in sides.items()},
+        "train_step_speedup_all_devices": sides["1"]["train_step_ms"]
+        / sides["all"]["train_step_ms"],
+        "batch_games_per_s": {k: v["batch_games_per_s"] for k, v in sides.items()},
+        "batch_speedup_all_devices": sides["all"]["batch_games_per_s"]
+        / sides["1"]["batch_games_per_s"],
+    }
+
+
+def cli_figures(folder: Path) -> dict:
+    """Second-run start and small studies with the compilation cache (module doc)."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    env = {**os.environ, "INVERSE_GAMES_COMPILE_CACHE": str(folder / "cache")}
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     gen = ["inverse-games", "generate", "--episodes", "2", "--seed", "0"]
     runs = {}
     for name in ("first", "second"):
-        runs[name] = timed_command([*gen, "--out", str(args.out / f"data-{name}")], env)
+        runs[name] = timed_command([*gen, "--out", str(folder / f"data-{name}")], env)
         print(f"generate, {name} run: {runs[name]}")
     study = ["inverse-games", "evaluate", "--run", "pretrained:intersection", "--trials", "12"]
     study += ["--workers", "2"]
     studies = {}
     for name in ("cold", "warm"):
-        studies[name] = timed_command([*study, "--out", str(args.out / f"study-{name}")], env)
+        studies[name] = timed_command([*study, "--out", str(folder / f"study-{name}")], env)
         print(f"12-trial study, {name}: {studies[name]}")
-    info = json.loads((args.out / "study-warm" / "study.json").read_text())
-    result = {
-        "machine": machine(),
+    info = json.loads((folder / "study-warm" / "study.json").read_text())
+    return {
         "cli_first_run_startup_s": runs["first"]["first_step_s"],
         "cli_second_run_startup_s": runs["second"]["first_step_s"],
         "cli_generate_process_s": {k: v["process_s"] for k, v in runs.items()},
@@ -97,14 +150,7 @@ def main() -> int:
         "study_12_trials_min": studies["warm"]["process_s"] / 60,
         "study_12_trials_chunks": len(info["chunks"]),
         "study_12_trials_chunk": info["settings"]["config"]["chunk"],
-        "not_measured": ["train_step_speedup_all_devices", "batch_speedup_all_devices"],
     }
-    print(json.dumps(result, indent=1))
-    out = HERE / "results" / "scale.json"
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {out}")
-    return 0
 
 
 if __name__ == "__main__":

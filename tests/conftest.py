@@ -7,6 +7,10 @@ import signal
 import jax
 
 jax.config.update("jax_enable_x64", True)
+# Start JAX's CPU backend now, with its one device: the CLI's `use_all_cores()` then
+# leaves the tests' process as it is when a test calls `main()` in it, whatever the
+# order of the tests (commands started as processes get one device per core).
+jax.devices()
 
 # A test runner started in the background of a non-interactive shell (`cmd &`) inherits
 # an ignored SIGINT, which its subprocesses keep across exec: the Ctrl-C tests would then

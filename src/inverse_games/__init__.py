@@ -5,10 +5,13 @@ Layers, bottom up: `solver` (mixed complementarity problems, implicit differenti
 `viz` (pictures) and `cli` (the `inverse-games` command).
 
 `enable_compile_cache()` keeps compiled programs on disk for later processes, as every
-`inverse-games` command does (importing the package changes no JAX setting).
+`inverse-games` command does, and `use_all_cores()` gives JAX one CPU device per core, so
+that batched solves and training use every core (importing the package changes no JAX
+setting).
 """
 
 from ._compile_cache import enable_compile_cache
+from ._devices import use_all_cores
 from .solver import (
     RESULTS,
     DenseStructure,
@@ -30,4 +33,5 @@ __all__ = [
     "enable_compile_cache",
     "solve_mcp",
     "solve_mcp_batch",
+    "use_all_cores",
 ]

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from .._compile_cache import ENV, disable_compile_cache, enable_compile_cache
+from .._devices import use_all_cores
 from .._parallel import TaskError
 from . import _demo, _evaluate, _generate, _posterior, _refit, _show, _train
 
@@ -91,6 +92,16 @@ _RESUME = {
 }
 
 
+def _use_all_cores() -> None:
+    # One CPU device per core ($INVERSE_GAMES_CPU_DEVICES overrides): training splits its
+    # solves over them. main() called from a Python process that has already run JAX
+    # keeps that process's devices.
+    try:
+        use_all_cores()
+    except RuntimeError:
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     # Before anything compiles: a process that has compiled keeps its setting.
@@ -99,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         enable_compile_cache()
     try:
+        _use_all_cores()
         return int(args.run(args) or 0)
     except KeyboardInterrupt:
         print(

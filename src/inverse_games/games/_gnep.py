@@ -15,7 +15,7 @@ reuses the same solver and implicit differentiation.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -225,9 +225,11 @@ def solve_gnep_batch(
     solver: SemismoothNewton | None = None,
     structure: AbstractStructure | None = None,
     accept: Callable | None = None,
+    devices: Sequence[jax.Device] | None = None,
 ) -> GNEPSolution:
     """`solve_gnep` for a batch (leading axis of every leaf of `args`), with the work
-    queue of `solve_mcp_batch`: cost follows the mean, not the maximum, iteration count."""
+    queue of `solve_mcp_batch`: cost follows the mean, not the maximum, iteration count.
+    `devices` splits the batch over devices as in `solve_mcp_batch`."""
     leaves = jax.tree_util.tree_leaves(args)
     if not leaves:
         raise ValueError("solve_gnep_batch: args must contain batched arrays")
@@ -258,6 +260,7 @@ def solve_gnep_batch(
         solver=solver,
         structure=problem.structure if structure is None else structure,
         accept=accept,
+        devices=devices,
     )
     return GNEPSolution(x=sol.z[:, : problem.n], multipliers=sol.z[:, problem.n :], mcp=sol)
 

@@ -7,7 +7,7 @@ unknowns); the solves are one compilation per game, shapes and solver options.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -209,6 +209,7 @@ def solve_games(
     solver: SemismoothNewton | None = None,
     structure: AbstractStructure | None = None,
     accept: Callable[[Trajectory, PyTree], Array] | None = None,
+    devices: Sequence[jax.Device] | None = None,
 ) -> GameSolution:
     """Solve `B` instances of one game (batched initial states and parameters).
 
@@ -217,7 +218,8 @@ def solve_games(
     instances do not make every instance iterate as long as they do. `warm_starts` is
     `(B, n_controls + m)` (e.g. `jax.vmap(GameSolution.shifted)(previous)`). Returns a
     batched `GameSolution`; members with bad values are flagged `invalid_input`.
-    `accept` is the selection rule of `solve_game`.
+    `accept` is the selection rule of `solve_game`. `devices` (e.g. `jax.devices()`)
+    splits the batch over devices, one work queue per device (`solve_mcp_batch`).
     `structure=DenseStructure()` trades speed for robustness (Levenberg-Marquardt steps
     on the full KKT system; used to rescue failed solves). Array-like leaves of `params`
     are converted to JAX arrays first, and shapes are checked as in `solve_game`: every
@@ -249,11 +251,12 @@ def solve_games(
                 f"solve_games: warm_starts has shape {warm_starts.shape}, expected "
                 f"({n_batch}, n_z) (initial_states has shape {x0.shape})"
             )
-    return _solve_games(game, x0, params, warm_starts, slots, solver, structure, accept)
+    devices = None if devices is None else tuple(devices)
+    return _solve_games(game, x0, params, warm_starts, slots, solver, structure, accept, devices)
 
 
 @eqx.filter_jit
-def _solve_games(game, x0, params, z, slots, solver, structure, accept) -> GameSolution:
+def _solve_games(game, x0, params, z, slots, solver, structure, accept, devices) -> GameSolution:
     one = jax.tree_util.tree_map(lambda a: a[0], params)
     problem = game.gnep(one, x0.dtype)
     n = problem.n
@@ -272,6 +275,7 @@ def _solve_games(game, x0, params, z, slots, solver, structure, accept) -> GameS
         solver=solver,
         structure=structure,
         accept=None if accept is None else _AcceptTrajectory(game, accept),
+        devices=devices,
     )
     traj = jax.vmap(game.rollout)(x0, sol.x)
     layout = tuple((b.owner, b.width) for b in game.constraint_layout(x0.dtype, one))

@@ -94,11 +94,15 @@ class GameObservationModel(eqx.Module):
             `ceil(W / a)` segments, each predicted by a solve from the true state at its
             start (`Batch.initial_states[:, s]`), of which the first `a` states are used;
             `1` is the one-step-ahead model of receding-horizon play.
+        devices: the batch's solves are split over these devices (`solve_games`);
+            `None`: one device. Sharded solves equal unsharded ones to rounding (about
+            1e-15 in the controls and the gradients, measured), not bit for bit.
     """
 
     scenario: AbstractScenario
     solver: SemismoothNewton
     segment: int | None = eqx.field(default=None, static=True)
+    devices: tuple | None = eqx.field(default=None, static=True)
 
     def __check_init__(self):
         if self.segment is not None and (
@@ -147,6 +151,7 @@ class GameObservationModel(eqx.Module):
             warm_starts=batch.warm_starts.reshape(b * n_k * n_seg, -1),
             solver=self.solver,
             accept=self.scenario.admissible,
+            devices=self.devices,
         )
         # Segment s predicts x_{s a + 1} .. x_{s a + a}: states 1..a of its plan.
         states = jnp.concatenate(sol.states, axis=-1)[:, 1 : 1 + steps]

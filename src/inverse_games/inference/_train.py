@@ -17,7 +17,7 @@ solve from zeros (bench/vae.py measures the iterations this saves).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import equinox as eqx
@@ -59,6 +59,7 @@ from ._train_steps import (  # noqa: F401
     learning_rate,
     noise_scale,
     observation_model,
+    training_devices,
 )
 
 
@@ -72,6 +73,7 @@ def train(
     max_steps: int | None = None,
     progress: bool = True,
     on_epoch: Callable[[Path, dict], None] | None = None,
+    devices: Sequence[jax.Device] | None = None,
 ) -> dict:
     """Train (or resume training) a structured VAE on a dataset folder.
 
@@ -86,6 +88,12 @@ def train(
         progress: show a progress bar.
         on_epoch: called as `on_epoch(out, run)` after every epoch's checkpoint (the CLI
             plots the learning curve there).
+        devices: the ELBO steps' game solves are split over these devices (default: every
+            local device, `jax.local_devices()`; on a CPU one per core when the CLI or
+            `inverse_games.use_all_cores()` has set that up). Each epoch's history entry
+            records the count. Runs are bit-reproducible for a given count; another count
+            changes the solves' rounding (about 1e-15), so a run resumed on it continues
+            on slightly different arithmetic.
 
     Returns:
         The run dictionary (as in `run.json`; `load_run(out)` gives the model).
@@ -145,7 +153,8 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         run = _fresh_run(dataset, setup)
     train_cache, val_cache = (np.array(c) for c in caches)
-    obs_model = observation_model(setup.scenario, model_config, train_config)
+    n_devices = training_devices(devices)
+    obs_model = observation_model(setup.scenario, model_config, train_config, n_devices)
     sleep = (
         (float(train_config.sleep_weight), float(train_config.sleep_spread))
         if train_config.sleep_weight > 0
@@ -252,6 +261,7 @@ def train(
                 train_config, steps_per_epoch, (epoch + 1) * steps_per_epoch - 1
             )
             entry["epoch_s"] = epoch_s
+            entry["devices"] = 1 if n_devices is None else len(n_devices)
             run["wall_s"] = run.get("wall_s", 0.0) + epoch_s
             entry["wall_s"] = run["wall_s"]
             run["history"] = run["history"] + [entry]

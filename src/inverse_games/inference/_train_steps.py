@@ -149,13 +149,25 @@ def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float
 
 
 def observation_model(
-    scenario, model_config: VAEConfig, train_config: TrainConfig
+    scenario, model_config: VAEConfig, train_config: TrainConfig, devices=None
 ) -> GameObservationModel:
-    """The prediction of a run: its segments, solved with the training budget."""
+    """The prediction of a run: its segments, solved with the training budget (split over
+    `devices`, a tuple of two or more, or on one device for `None`)."""
     solver = SemismoothNewton(
         max_iterations=train_config.solver_max_iterations, atol=train_config.solver_atol
     )
-    return GameObservationModel(scenario, solver, segment=model_config.prediction_segment)
+    return GameObservationModel(
+        scenario, solver, segment=model_config.prediction_segment, devices=devices
+    )
+
+
+def training_devices(devices) -> tuple | None:
+    """The devices a training run shards its solves over: `None` means every local device
+    (`jax.local_devices()`); one device gives `None` (no sharding)."""
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    if not devices or not all(isinstance(d, jax.Device) for d in devices):
+        raise TypeError("train: devices must be a non-empty sequence of jax.Device")
+    return devices if len(devices) > 1 else None
 
 
 def _batch(

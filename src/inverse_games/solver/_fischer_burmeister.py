@@ -17,10 +17,12 @@ is `diag(alpha) + diag(beta) dF/dz`; `alpha` and `beta` are returned alongside `
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-_DEGENERATE = 1.0 - 1.0 / jnp.sqrt(2.0)
+_DEGENERATE = 1.0 - 1.0 / math.sqrt(2.0)
 
 
 def _phi(a: Array, b: Array, mu=0.0) -> tuple[Array, Array, Array]:

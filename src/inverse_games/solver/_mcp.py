@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -14,6 +14,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, PyTree
 from ._fischer_burmeister import natural_residual
 from ._implicit import _float_leaves, _solve, _solve_batch, _wrap
 from ._newton import SemismoothNewton
+from ._shard import batch_mesh, for_mesh, pad_batch, shard_over_batch
 from ._solution import MCPSolution
 from ._structure import AbstractStructure, DenseStructure
 
@@ -142,6 +143,7 @@ def solve_mcp_batch(
     solver: SemismoothNewton | None = None,
     structure: AbstractStructure | None = None,
     accept: Callable[[Float[Array, " n"], PyTree], Bool[Array, ""]] | None = None,
+    devices: Sequence[jax.Device] | None = None,
 ) -> MCPSolution:
     """Solve `B` instances of one MCP family with a work queue of `slots` solves in flight.
 
@@ -154,6 +156,12 @@ def solve_mcp_batch(
     22 for a plain vmap, intersection game, in one run); on a GPU use many more. The last
     few running members finish in a loop of `slots // 8` slots (see `iterate_queue`).
     Differentiable like `solve_mcp` (per-member implicit tangents).
+
+    `devices` (e.g. `jax.devices()`) splits the batch over several devices, one work queue
+    of `slots` per device (`slots=None`: `min(B / devices, 32)`); results equal the
+    one-device solve to rounding. On a CPU, `jax.devices()` has one device unless
+    `--xla_force_host_platform_device_count` is set before JAX starts (the CLI sets it to
+    the core count; see `inverse_games.use_all_cores`).
 
     Structural misuse and invalid shared bounds raise; bad values in members (NaN/inf)
     give `RESULTS.invalid_input` for those members only, even for concrete input, so one
@@ -198,15 +206,38 @@ def solve_mcp_batch(
             raise ValueError("solve_mcp_batch: lower > upper (or NaN bounds) at some index")
         if np.isposinf(lo).any() or np.isneginf(hi).any():
             raise ValueError("solve_mcp_batch: a lower bound is +inf or an upper bound is -inf")
-    slots = min(n_batch, 32) if slots is None else int(slots)
+    mesh = batch_mesh(devices)
+    per_device = n_batch if mesh is None else -(-n_batch // mesh.size)
+    slots = min(per_device, 32) if slots is None else int(slots)
     if slots < 1:
         raise ValueError(f"solve_mcp_batch: slots must be >= 1, got {slots}")
     lower, upper, z0, structure = _constants(lower, upper, z0, structure)
+    if mesh is not None:
+        return _solve_sharded_jit(
+            F, theta, lower, upper, z0, solver, for_mesh(structure, mesh), slots, accept, mesh
+        )
     return _solve_batch_jit(F, theta, lower, upper, z0, solver, structure, slots, accept)
 
 
 @eqx.filter_jit
-def _solve_batch_jit(F, theta, lower, upper, z0, solver, structure, slots, accept) -> MCPSolution:
+def _solve_sharded_jit(F, theta, lower, upper, z0, solver, structure, slots, accept, mesh):
+    n_batch = z0.shape[0]
+
+    def per_device(rep, bat):
+        # F (and accept) are closure-converted per device: arrays they close over enter the
+        # shard_map as replicated constants, so their derivatives sum over the devices.
+        lower, upper = rep
+        theta, z0s = bat
+        return _solve_batch_jit(F, theta, lower, upper, z0s, solver, structure,
+                                min(slots, z0s.shape[0]), accept, wrap=False)  # fmt: skip
+
+    batched = pad_batch((theta, z0), n_batch, mesh.size)
+    out = shard_over_batch(per_device, mesh, (lower, upper), batched)
+    return _wrap(jax.tree_util.tree_map(lambda a: a[:n_batch], out))
+
+
+@eqx.filter_jit
+def _solve_batch_jit(F, theta, lower, upper, z0, solver, structure, slots, accept, wrap=True):
     theta0 = jax.tree_util.tree_map(lambda a: a[0], theta)
     fn = eqx.filter_closure_convert(F, z0[0], theta0)
     if accept is not None:
@@ -222,7 +253,7 @@ def _solve_batch_jit(F, theta, lower, upper, z0, solver, structure, slots, accep
         slots=slots,
         accept=accept,
     )
-    return _wrap(out)
+    return _wrap(out) if wrap else out
 
 
 @eqx.filter_jit

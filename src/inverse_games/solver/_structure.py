@@ -21,9 +21,10 @@ from collections.abc import Callable
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float
+
+from . import _linalg
 
 
 def _eps(dtype) -> float:
@@ -58,6 +59,11 @@ class AbstractOperator(eqx.Module):
         for _ in range(steps):
             x = x + self.solve_transpose(b - self.rmatvec(x))
         return x
+
+
+def _check_linalg(mode: str) -> None:
+    if mode not in _linalg.MODES:
+        raise ValueError(f"structure: linalg must be one of {_linalg.MODES}, got {mode!r}")
 
 
 class AbstractStructure(eqx.Module):
@@ -98,6 +104,7 @@ class _DenseOperator(AbstractOperator):
     beta: Array
     jac: Array
     lu: tuple
+    linalg: str = eqx.field(static=True)
 
     def matvec(self, v):
         return self.alpha * v + self.beta * (self.jac @ v)
@@ -106,10 +113,10 @@ class _DenseOperator(AbstractOperator):
         return self.alpha * w + self.jac.T @ (self.beta * w)
 
     def solve(self, b):
-        return jsl.lu_solve(self.lu, b[:, None], trans=0)[:, 0]
+        return _linalg.lu_solve(self.lu, b, self.linalg)
 
     def solve_transpose(self, b):
-        return jsl.lu_solve(self.lu, b[:, None], trans=1)[:, 0]
+        return _linalg.lu_solve(self.lu, b, self.linalg, trans=1)
 
 
 class DenseStructure(AbstractStructure):
@@ -119,7 +126,18 @@ class DenseStructure(AbstractStructure):
     `mu = min(|Phi|^2, 0.01 max diag(H^T H))` (Yamashita-Fukushima, capped far from the
     solution): close to the Newton step near a nondegenerate solution and still well
     defined, and locally fast, where `H` is singular, as at degenerate solutions.
+
+    Attributes:
+        linalg: how vmapped factorisations run: `"batched"` (default: one batched LAPACK
+            call) or `"sequential"` (a loop over the batch, for batches sharded over
+            several CPU devices, which `solve_mcp_batch(devices=...)` selects; see
+            `_linalg`).
     """
+
+    linalg: str = eqx.field(default="batched", static=True, kw_only=True)
+
+    def __check_init__(self):
+        _check_linalg(self.linalg)
 
     def check(self, n: int) -> None:
         return None
@@ -129,7 +147,7 @@ class DenseStructure(AbstractStructure):
 
     def operator(self, jac, alpha, beta):
         h = alpha[:, None] * jnp.eye(alpha.shape[0], dtype=alpha.dtype) + beta[:, None] * jac.jac
-        return _DenseOperator(alpha, beta, jac.jac, jsl.lu_factor(h))
+        return _DenseOperator(alpha, beta, jac.jac, _linalg.lu_factor(h, self.linalg), self.linalg)
 
     def newton_direction(self, jac, alpha, beta, phi):
         n = alpha.shape[0]
@@ -143,7 +161,7 @@ class DenseStructure(AbstractStructure):
         cap = 1e-2 * jnp.max(jnp.diagonal(normal))
         mu = jnp.minimum(jnp.sum(phi * phi), cap)
         normal = normal + mu * jnp.eye(n, dtype=alpha.dtype)
-        d = -jsl.cho_solve(jsl.cho_factor(normal), grad)
+        d = -_linalg.cho_solve(normal, grad, self.linalg)
         return d, grad
 
 
@@ -165,6 +183,7 @@ class _KKTOperator(AbstractOperator):
     g_own: Array  # G * own: the multiplier coupling of the stationarity rows
     alpha_hat: Array  # floored multiplier weights used in the elimination
     lu: tuple
+    linalg: str = eqx.field(static=True)
 
     @property
     def _nx(self):
@@ -200,7 +219,7 @@ class _KKTOperator(AbstractOperator):
         b_x, b_l = b[:nx], b[nx:]
         bx, bl = self.beta[:nx], self.beta[nx:]
         rhs = b_x - bx * self._c(b_l / self.alpha_hat)
-        dx = jsl.lu_solve(self.lu, rhs[:, None], trans=0)[:, 0]
+        dx = _linalg.lu_solve(self.lu, rhs, self.linalg)
         dl = (b_l - bl * (self.g @ dx)) / self.alpha_hat
         return jnp.concatenate([dx, dl])
 
@@ -209,7 +228,7 @@ class _KKTOperator(AbstractOperator):
         c_x, c_l = b[:nx], b[nx:]
         bx, bl = self.beta[:nx], self.beta[nx:]
         rhs = c_x - self.g.T @ (bl * c_l / self.alpha_hat)
-        wx = jsl.lu_solve(self.lu, rhs[:, None], trans=1)[:, 0]
+        wx = _linalg.lu_solve(self.lu, rhs, self.linalg, trans=1)
         wl = (c_l - self._ct(bx * wx)) / self.alpha_hat
         return jnp.concatenate([wx, wl])
 
@@ -221,6 +240,10 @@ class KKTStructure(AbstractStructure):
         primal_owner: player index of every primal variable, length `n_x`.
         dual_owner: player index of every multiplier, length `m`; `-1` marks a shared
             constraint, whose multiplier enters every player's stationarity rows.
+        linalg: how vmapped factorisations run: `"batched"` (default: one batched LAPACK
+            call) or `"sequential"` (a loop over the batch, for batches sharded over
+            several CPU devices, which `solve_mcp_batch(devices=...)` selects; see
+            `_linalg`).
 
     The MCP must be `z = (x, lam)` with `lam` bounded below by 0 (no upper bound),
     `F_lam = g(x)` independent of `lam`, and stationarity rows
@@ -230,8 +253,10 @@ class KKTStructure(AbstractStructure):
 
     primal_owner: tuple[int, ...] = eqx.field(static=True)
     dual_owner: tuple[int, ...] = eqx.field(static=True)
+    linalg: str = eqx.field(default="batched", static=True, kw_only=True)
 
     def __check_init__(self):
+        _check_linalg(self.linalg)
         if len(self.primal_owner) == 0:
             raise ValueError("KKTStructure needs at least one primal variable")
         if any(o < 0 for o in self.primal_owner):
@@ -287,7 +312,8 @@ class KKTStructure(AbstractStructure):
         # product costs sum_i n_i m_i n instead of n m n (half, for two players).
         core = jac.jxx + self._eliminated(jac.g, weight[:, None] * jac.g)
         mat = jnp.diag(alpha[:nx]) + beta[:nx, None] * core
-        return _KKTOperator(alpha, beta, jac.jxx, jac.g, g_own, alpha_hat, jsl.lu_factor(mat))
+        lu = _linalg.lu_factor(mat, self.linalg)
+        return _KKTOperator(alpha, beta, jac.jxx, jac.g, g_own, alpha_hat, lu, self.linalg)
 
     def _eliminated(self, g: Array, wg: Array) -> Array:
         """`(G * own)^T (W G)` computed one player's rows at a time."""
