@@ -2,7 +2,9 @@
 count is fixed when JAX starts; `$INVERSE_GAMES_CPU_DEVICES` sets it).
 
 Measures, with every device of this process: `batch_games_per_s` (1024 intersection games
-in one `solve_games` call, cold starts, one work queue per device) and `train_step_ms`
+in one `solve_games` call, cold starts, one work queue per device),
+`simulate_episode_steps_per_s` (64 intersection episodes for 30 closed-loop steps in
+lockstep, the episode fit's replays) and `train_step_ms`
 (one ELBO training step of 128 windows of DATASET, the paper's model sizes: 128 x 2
 components x 2 segments = 512 solves). Medians after a warm-up. Prints one JSON line.
 
@@ -39,6 +41,7 @@ from inverse_games.inference._train_steps import (  # noqa: E402
     training_devices,
 )
 from inverse_games.scenarios import Intersection  # noqa: E402
+from inverse_games.simulation import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -66,6 +69,12 @@ def main() -> None:
     params = jax.vmap(config.params)(sample_goals(config, jax.random.PRNGKey(2), n))
     solve = jax.jit(lambda x, p: solve_games(game, x, p, devices=devices).mcp.z)
     out["batch_games_per_s"] = n / median_s(lambda: solve(x0, params), 3)
+
+    # Closed-loop replays as the episode fit runs them: 64 episodes in lockstep, 30 steps.
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    ex0, eparams = config.sample_episodes(keys)
+    sim_s = median_s(lambda: simulate(config, ex0, eparams, steps=30, devices=devices).states, 1)
+    out["simulate_episode_steps_per_s"] = 64 * 30 / sim_s
 
     model_config = VAEConfig()
     train_config = TrainConfig(method="elbo", batch_size=128)

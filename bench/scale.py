@@ -16,7 +16,9 @@ Writes bench/results/scale.json with, measured side by side in one run on this m
   `train_step_speedup_all_devices` / `batch_speedup_all_devices` (targets >= 1.6): one ELBO
   training step of 128 windows (512 solves, from zeros) and 1024 cold intersection games,
   in two fresh processes, with one CPU device and with one per core
-  (`$INVERSE_GAMES_CPU_DEVICES`; bench/_scale_devices.py).
+  (`$INVERSE_GAMES_CPU_DEVICES`; bench/_scale_devices.py);
+- simulate_episode_steps_per_s `{"1": .., "all": ..}` and simulate_speedup_all_devices:
+  64 episodes x 30 closed-loop steps in lockstep, as the episode fit replays them.
 
 Usage: python bench/scale.py [--out DIR] [--part all|cli|devices] (about 15 minutes on 2
 cores; one part keeps the other's figures from the existing scale.json)
@@ -120,6 +122,11 @@ def device_figures(folder: Path) -> dict:
         "batch_games_per_s": {k: v["batch_games_per_s"] for k, v in sides.items()},
         "batch_speedup_all_devices": sides["all"]["batch_games_per_s"]
         / sides["1"]["batch_games_per_s"],
+        "simulate_episode_steps_per_s": {
+            k: v["simulate_episode_steps_per_s"] for k, v in sides.items()
+        },
+        "simulate_speedup_all_devices": sides["all"]["simulate_episode_steps_per_s"]
+        / sides["1"]["simulate_episode_steps_per_s"],
     }
 
 

@@ -93,6 +93,14 @@ out["train_params"] = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(*leaves
 out["train_moved"] = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(*moved, strict=True))
 out["train_loss"] = abs(float(steps["one"][2]) - float(steps["two"][2]))
 
+# Closed-loop simulation (the episode fit's replays): every step's solves split.
+from inverse_games.simulation import simulate  # noqa: E402
+
+x0s, ps = scenario.sample_episodes(jax.random.split(jax.random.PRNGKey(7), 5))
+sims = [simulate(scenario, x0s, ps, steps=6, devices=d) for d in (None, jax.devices())]
+out["simulate_states"] = float(jnp.max(jnp.abs(sims[0].states - sims[1].states)))
+out["simulate_moved"] = float(jnp.max(jnp.abs(sims[0].states[:, -1] - sims[0].states[:, 0])))
+
 # The count is fixed once JAX has started.
 try:
     inverse_games.use_all_cores(3)

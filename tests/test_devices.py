@@ -52,6 +52,11 @@ def test_two_device_training_step_equals_one_device(two_devices):
     assert two_devices["train_loss"] <= 1e-10
 
 
+def test_two_device_simulation_equals_one_device(two_devices):
+    assert two_devices["simulate_moved"] > 1e-3
+    assert two_devices["simulate_states"] <= 1e-12
+
+
 def test_device_count_is_refused_once_jax_has_started(two_devices):
     assert "before the first JAX computation" in two_devices["late_call"]
 

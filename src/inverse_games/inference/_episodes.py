@@ -110,7 +110,7 @@ class EpisodeEstimates(eqx.Module):
     history: list
 
 
-def _replay_nll(scenario, tiles, theta, noise, chunk):
+def _replay_nll(scenario, tiles, theta, noise, chunk, devices=None):
     """`(E, R)` residuals `(y - y_hat) / sigma` of each episode replayed with `theta`
     `(E, d)`, and `(E,)` whether the replay had no failed step."""
     e, n, k = tiles.observations.shape
@@ -124,7 +124,8 @@ def _replay_nll(scenario, tiles, theta, noise, chunk):
         params = jax.vmap(scenario.with_hidden)(
             jnp.asarray(tiles.known[sel]), jnp.asarray(theta[sel])
         )
-        batch = simulate(scenario, jnp.asarray(tiles.initial_states[sel]), params, steps=steps)
+        x0 = jnp.asarray(tiles.initial_states[sel])
+        batch = simulate(scenario, x0, params, steps=steps, devices=devices)
         obs = np.asarray(jax.vmap(scenario.observe)(batch.states))  # (c, S + 1, k / W)
         pred = obs[:, idx].reshape(len(sel), n, -1)
         r = (tiles.observations[sel] - pred) / noise
@@ -164,6 +165,7 @@ def fit_episodes(
     misfit: float = 6.0,
     chunk: int = 256,
     progress=None,
+    devices=None,
 ) -> EpisodeEstimates:
     """Maximum-likelihood hidden parameters of each episode under its closed-loop replay,
     and their covariances (module docstring).
@@ -184,6 +186,7 @@ def fit_episodes(
         chunk: episodes replayed together.
         progress: called as `progress(iteration, mean_nll)` after the starts (iteration
             0), after each iteration, and after the restarts (`iterations + 1`).
+        devices: the replays' solves are split over these devices (`simulate`).
     """
     lower, upper = (np.asarray(b, np.float64) for b in scenario.hidden_box)
     d = lower.shape[0]
@@ -226,7 +229,7 @@ def fit_episodes(
         sign = np.where(theta + h > upper, -1.0, 1.0)
         points = [theta] + [theta + np.eye(d)[j] * (sign * h) for j in range(d)]
         tiled = _take(tiles, np.tile(idx, d + 1))
-        r, ok = _replay_nll(scenario, tiled, np.concatenate(points), noise, chunk)
+        r, ok = _replay_nll(scenario, tiled, np.concatenate(points), noise, chunk, devices)
         r, ok = r.reshape(d + 1, m, -1), ok.reshape(d + 1, m)
         # y_hat(theta + h) - y_hat(theta) = -(r_j - r_0) sigma: J / sigma per column.
         jac = -(r[1:] - r[0]) / (sign * h).T[:, :, None]  # (d, m, R)
@@ -238,7 +241,8 @@ def fit_episodes(
         out = np.empty((len(points), len(idx)))
         sub = _take(tiles, idx)
         for i, p0 in enumerate(points):
-            r, ok = _replay_nll(scenario, sub, np.broadcast_to(p0, (len(idx), d)), noise, chunk)
+            p0s = np.broadcast_to(p0, (len(idx), d))
+            r, ok = _replay_nll(scenario, sub, p0s, noise, chunk, devices)
             out[i] = np.where(ok, 0.5 * np.sum(r**2, axis=1), np.inf)
         return out
 

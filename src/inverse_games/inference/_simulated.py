@@ -37,13 +37,15 @@ def simulate_episode_pairs(
     window: int | None = None,
     chunk: int = 250,
     progress=None,
+    devices=None,
 ) -> SimulatedPairs:
     """`episodes` episodes of `scenario`, their hidden parameters `theta = decode(z, c)`
     with `(c, z)` drawn from the model's prior (the other parameters and the initial
     state from the scenario's own sampler), simulated in lockstep `chunk` at a time and
     cut into windows of `window` steps (default the game's horizon) with Gaussian
     sensor noise of std `noise` (observation units). Windows containing a failed
-    simulation step are flagged unconverged. `progress(done, total)` after each chunk."""
+    simulation step are flagged unconverged. `progress(done, total)` after each chunk.
+    `devices`: the simulations' solves are split over them (`simulate`)."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(
             f"simulate_episode_pairs: episodes must be a positive integer, got {episodes!r}"
@@ -62,7 +64,7 @@ def simulate_episode_pairs(
         z = means[c] + stds[c] * jax.random.normal(k_z, (chunk, model.latent_dim), means.dtype)
         theta = jax.vmap(model.decode)(z, c)
         params = jax.vmap(scenario.with_hidden)(flat_params(params), theta)
-        batch = simulate(scenario, x0, params)
+        batch = simulate(scenario, x0, params, devices=devices)
         states = np.asarray(batch.states)[:n]
         failures = np.asarray(batch.failures)[:n]
         observed_all = np.asarray(jax.vmap(scenario.observe)(batch.states))[:n]

@@ -88,9 +88,10 @@ def train(
         progress: show a progress bar.
         on_epoch: called as `on_epoch(out, run)` after every epoch's checkpoint (the CLI
             plots the learning curve there).
-        devices: the ELBO steps' game solves are split over these devices (default: every
-            local device, `jax.local_devices()`; on a CPU one per core when the CLI or
-            `inverse_games.use_all_cores()` has set that up). Each epoch's history entry
+        devices: the game solves (the ELBO steps; for `method="episodes"` the episode
+            fit's replays and the simulated windows) are split over these devices
+            (default: every local device, `jax.local_devices()`; on a CPU one per core
+            when the CLI or `inverse_games.use_all_cores()` has set that up). Each epoch's history entry
             records the count. Runs are bit-reproducible for a given count; another count
             changes the solves' rounding (about 1e-15), so a run resumed on it continues
             on slightly different arithmetic.
@@ -126,6 +127,7 @@ def train(
     if resuming:
         _check_resume(run, dataset, model_config, train_config)
     setup = _setup(dataset, model_config, train_config)
+    n_devices = training_devices(devices)
     if train_config.method == "episodes":
         if resuming and "model" in run:
             return run
@@ -141,6 +143,7 @@ def train(
             model_config=model_config,
             train_config=train_config,
             progress=progress,
+            devices=n_devices,
         )
     steps_per_epoch = len(setup.train_windows) // train_config.batch_size
     optimizer = build_optimizer(train_config.clip_value)
@@ -153,7 +156,6 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         run = _fresh_run(dataset, setup)
     train_cache, val_cache = (np.array(c) for c in caches)
-    n_devices = training_devices(devices)
     obs_model = observation_model(setup.scenario, model_config, train_config, n_devices)
     sleep = (
         (float(train_config.sleep_weight), float(train_config.sleep_spread))

@@ -45,7 +45,13 @@ def _say(progress: bool, text: str) -> None:
 
 
 def _estimates(
-    out: Path, dataset: Dataset, setup, train_config: TrainConfig, noise, progress: bool
+    out: Path,
+    dataset: Dataset,
+    setup,
+    train_config: TrainConfig,
+    noise,
+    progress: bool,
+    devices=None,
 ) -> dict:
     path = out / EPISODES_FILE
     # What the estimates depend on: a file made from other data or settings is redone.
@@ -76,6 +82,7 @@ def _estimates(
         grid=train_config.episode_grid,
         iterations=train_config.episode_iterations,
         misfit=MISFIT,
+        devices=devices,
         progress=lambda i, m: _say(
             progress, f"  iteration {i}: mean -log-likelihood {m:.2f} per episode"
         ),
@@ -122,10 +129,12 @@ def train_by_episodes(
     model_config: VAEConfig,
     train_config: TrainConfig,
     progress: bool = True,
+    devices: tuple | None = None,
 ) -> dict:
     """Run the three stages (module docstring) into the run folder `out` and return the
     run dictionary; `model` is the fresh model (`_initial_model`), `run` the fresh run
-    record. A folder whose `episodes.npz` exists skips the episode fit."""
+    record. A folder whose `episodes.npz` exists skips the episode fit. The replays' and
+    simulations' solves are split over `devices` (`None`: one device)."""
     if not is_box_map(model):
         raise ConfigError(
             "[train] method = 'episodes' needs the latent to be the box map of the hidden "
@@ -138,7 +147,7 @@ def train_by_episodes(
     noise = np.asarray(model.noise_std)
     sensor = float(dataset.manifest.get("observation_noise", 0.0))
     t0 = time.perf_counter()
-    est = _estimates(out, dataset, setup, train_config, noise, progress)
+    est = _estimates(out, dataset, setup, train_config, noise, progress, devices)
     # Episodes whose replay failed or still misfits far beyond the noise (the restarts
     # of `fit_episodes` did not find their basin) have no trustworthy estimate: they
     # are left out of the prior, and counted.
@@ -182,6 +191,7 @@ def train_by_episodes(
         key=jax.random.fold_in(key, 1),
         noise=sensor if sensor > 0 else float(np.mean(noise)),
         progress=tick,
+        devices=devices,
     )
     if bar is not None:
         bar.close()

@@ -22,7 +22,7 @@ sequential Levenberg-Marquardt retry (`rescue=True`, off by default) is counted 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -127,6 +127,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     rescue: bool = False,
     solver: SemismoothNewton | None = None,
+    devices: Sequence[jax.Device] | None = None,
 ) -> EpisodeBatch:
     """Simulate `E` episodes of `scenario` in lockstep.
 
@@ -159,6 +160,8 @@ def simulate(
             cost fewer iterations). Restarted solves are adopted only if
             `scenario.admissible` holds (equilibrium selection: the tracked equilibrium
             first, never a restart's predicted collision).
+        devices: every step's batch of solves is split over these devices
+            (`solve_games`; default one device). The planner's own solves are its own.
 
     Returns:
         `EpisodeBatch`.
@@ -191,6 +194,7 @@ def simulate(
         slots=slots,
         solver=warm_solver,
         accept=scenario.admissible,
+        devices=devices,
     )
     layout = first.layout
     shift = _Shift(game.horizon, game.control_dims, layout)
@@ -224,6 +228,7 @@ def simulate(
                 slots=slots,
                 solver=warm_solver,
                 accept=scenario.admissible,
+                devices=devices,
             )
         if rescue and t > 0:
             sol, saved = _rescue(game, sol, x, params, fallback.warm)
