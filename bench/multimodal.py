@@ -19,8 +19,9 @@ left), on this machine:
    included (median over the steps 16..75 of a replayed episode), and
    `perception_ms` (render + features of one frame).
 
-Writes bench/results/multimodal.json. Everything is resumable (datasets, runs and
-studies resume where they stopped). About two hours on 2 cores with the defaults.
+Writes bench/results/multimodal.json after each variant (a run of some variants keeps
+the others' figures). Everything is resumable (datasets, runs and studies resume where
+they stopped). About 75 minutes per variant on 2 cores with the defaults.
 
 Usage: python bench/multimodal.py [--episodes 300] [--trials 500] [--variants colour,type]
 """
@@ -156,25 +157,24 @@ def main() -> None:
     sys.path.insert(0, str(HERE))
     from solver import machine
 
-    results = {"machine": machine(), "episodes": args.episodes, "trials": args.trials}
-    masses, studies = {}, {}
+    out = HERE / "results" / "multimodal.json"
+    # Each variant's figures are written as soon as they are measured; a run of some
+    # variants keeps the others' from the existing file.
+    results = json.loads(out.read_text()) if out.is_file() else {}
+    results.update({"machine": machine(), "episodes": args.episodes, "trials": args.trials})
     for variant in args.variants.split(","):
         run = build(variant, args.episodes, args.workers)
-        masses[variant] = image_only_mass(run, variant, args.episodes)
-        print(variant, "image-only true-mode mass", masses[variant])
-        studies[variant] = study(run, variant, args.trials, args.workers)
-        if "step" not in results:
-            results["step"] = step_ms(run)
-    results["image_only_true_mode_mass"] = {
-        ("truck" if v == "type" else v): m["image_trajectory"] for v, m in masses.items()
-    }
-    results["image_only_detail"] = masses
-    results["studies"] = studies
-    results.update(results.pop("step", {}))
-    out = HERE / "results" / "multimodal.json"
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(results, indent=1) + "\n")
-    print(f"wrote {out}")
+        mass = image_only_mass(run, variant, args.episodes)
+        print(variant, "image-only true-mode mass", mass)
+        key = "truck" if variant == "type" else variant
+        results.setdefault("image_only_true_mode_mass", {})[key] = mass["image_trajectory"]
+        results.setdefault("image_only_detail", {})[variant] = mass
+        results.setdefault("studies", {})[variant] = study(run, variant, args.trials, args.workers)
+        if variant == "colour" or "mm_bpine_step_ms" not in results:
+            results.update(step_ms(run))  # the per-step cost, one variant's run
+        with atomic_path(out) as tmp:
+            tmp.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"wrote {out} ({variant})")
 
 
 if __name__ == "__main__":
