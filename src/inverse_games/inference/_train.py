@@ -91,10 +91,10 @@ def train(
         devices: the game solves (the ELBO steps; for `method="episodes"` the episode
             fit's replays and the simulated windows) are split over these devices
             (default: every local device, `jax.local_devices()`; on a CPU one per core
-            when the CLI or `inverse_games.use_all_cores()` has set that up). Each epoch's history entry
-            records the count. Runs are bit-reproducible for a given count; another count
-            changes the solves' rounding (about 1e-15), so a run resumed on it continues
-            on slightly different arithmetic.
+            when the CLI or `inverse_games.use_all_cores()` has set that up). Each
+            epoch's history entry records the count. Runs are bit-reproducible for a
+            given count; another count changes the solves' rounding (about 1e-15), so a
+            run resumed on it continues on slightly different arithmetic.
 
     Returns:
         The run dictionary (as in `run.json`; `load_run(out)` gives the model).
