@@ -3,7 +3,8 @@
 JAX gives a CPU one device, and one batched solve then runs on one core (jaxlib splits
 only its LAPACK calls over more). With `n` host devices, `solve_games(devices=...)`,
 `solve_mcp_batch(devices=...)` and training split a batch into `n` work queues, one per
-core: 1.60 times the intersection games per second on 2 cores (bench/scale.py).
+core: 1.9 times the intersection games per second and 2.2 times the training steps per
+second on 2 cores (bench/results/scale.json).
 
 The device count is fixed when JAX starts its CPU backend, so it must be set first:
 `use_all_cores()` does that (`jax.config.update("jax_num_cpu_devices", n)`), and every
