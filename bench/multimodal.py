@@ -24,6 +24,7 @@ the others' figures). Everything is resumable (datasets, runs and studies resume
 they stopped). About 75 minutes per variant on 2 cores with the defaults.
 
 Usage: python bench/multimodal.py [--episodes 300] [--trials 500] [--variants colour,type]
+[--study-variants colour]
 """
 
 from __future__ import annotations
@@ -153,7 +154,11 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=500)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--variants", default="colour,type")
+    parser.add_argument(
+        "--study-variants", default=None, help="variants whose studies run (default: all)"
+    )
     args = parser.parse_args()
+    studied = args.variants if args.study_variants is None else args.study_variants
     sys.path.insert(0, str(HERE))
     from solver import machine
 
@@ -169,7 +174,9 @@ def main() -> None:
         key = "truck" if variant == "type" else variant
         results.setdefault("image_only_true_mode_mass", {})[key] = mass["image_trajectory"]
         results.setdefault("image_only_detail", {})[variant] = mass
-        results.setdefault("studies", {})[variant] = study(run, variant, args.trials, args.workers)
+        if variant in studied.split(","):
+            studies = results.setdefault("studies", {})
+            studies[variant] = study(run, variant, args.trials, args.workers)
         if variant == "colour" or "mm_bpine_step_ms" not in results:
             results.update(step_ms(run))  # the per-step cost, one variant's run
         with atomic_path(out) as tmp:
