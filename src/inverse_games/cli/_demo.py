@@ -250,6 +250,8 @@ def _belief_part(config, out: Path) -> None:
 
 
 def _training_part(out: Path, epochs: int) -> None:
+    import jax
+
     from ..data import load_dataset
     from ..inference import TrainConfig, load_windows, train
     from ..viz import plot_learning_curve
@@ -269,7 +271,9 @@ def _training_part(out: Path, epochs: int) -> None:
         shutil.rmtree(folder)
     print(f"  training a structured VAE on the demo dataset ({epochs} epoch(s)) into {folder}")
     t0 = time.perf_counter()
-    run = train(data, folder, train_config=config, epochs=epochs)
+    # One device: a few steps are all compilation, and the sharded program compiles longer
+    # (measured 85 s against 60 s for one epoch, the same numbers); `train` shards longer runs.
+    run = train(data, folder, train_config=config, epochs=epochs, devices=jax.local_devices()[:1])
     png = plot_learning_curve(run["history"], folder / "learning_curve.png")
     last = run["history"][-1]
     print(
