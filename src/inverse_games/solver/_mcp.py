@@ -160,8 +160,8 @@ def solve_mcp_batch(
     `devices` (e.g. `jax.devices()`) splits the batch over several devices, one work queue
     of `slots` per device (`slots=None`: `min(B / devices, 32)`); results equal the
     one-device solve to rounding. On a CPU, `jax.devices()` has one device unless
-    `--xla_force_host_platform_device_count` is set before JAX starts (the CLI sets it to
-    the core count; see `inverse_games.use_all_cores`).
+    `inverse_games.use_all_cores()` (which every command calls) or
+    `--xla_force_host_platform_device_count` set more before JAX started.
 
     Structural misuse and invalid shared bounds raise; bad values in members (NaN/inf)
     give `RESULTS.invalid_input` for those members only, even for concrete input, so one
