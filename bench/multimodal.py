@@ -4,8 +4,10 @@ For each variant (`colour`: blue turns left, red goes straight; `type`: trucks n
 left), on this machine:
 
 1. a dataset of `--episodes` episodes with frames (`generate --cue V --frames`), the
-   frames' EfficientNet-Lite0 features, and a run trained by episodes with the image
-   path added (`train --modalities image,trajectory`; product fusion);
+   frames' `--backbone` features (default: EfficientNet-Lite0 of the 24-pixel square
+   around the opponent, resized to 96; `efficientnet-lite0` pools the whole frame), and
+   a run trained by episodes with the image path added (`train --modalities
+   image,trajectory`; product fusion; refitted when the backbone changes);
 2. `image_only_true_mode_mass`: on the held-out episodes' frames at step 0 (the opponent
    has just appeared: no window), the posterior mass on the true intent's mode from the
    frame alone, over the cued opponents (every opponent in `colour`, the trucks in
@@ -20,11 +22,12 @@ left), on this machine:
    `perception_ms` (render + features of one frame).
 
 Writes bench/results/multimodal.json after each variant (a run of some variants keeps
-the others' figures). Everything is resumable (datasets, runs and studies resume where
+the others' figures; `by_backbone` keeps each backbone's, and each study names the
+backbone it ran with). Everything is resumable (datasets, runs and studies resume where
 they stopped). About 75 minutes per variant on 2 cores with the defaults.
 
 Usage: python bench/multimodal.py [--episodes 300] [--trials 500] [--variants colour,type]
-[--study-variants colour]
+[--study-variants colour] [--backbone efficientnet-lite0@96+crop24]
 """
 
 from __future__ import annotations
@@ -49,16 +52,17 @@ from inverse_games.data import (  # noqa: E402
     load_dataset,
 )
 from inverse_games.evaluation import StudyConfig, make_planners, run_study, trial_inputs  # noqa: E402
-from inverse_games.inference import load_run, train, train_multimodal  # noqa: E402
-from inverse_games.perception import efficientnet_lite0  # noqa: E402
+from inverse_games.inference import FusionConfig, load_run, train, train_multimodal  # noqa: E402
+from inverse_games.perception import backbone  # noqa: E402
 from inverse_games.scenarios import Intersection  # noqa: E402
 from inverse_games.simulation import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-BACKBONE = "efficientnet-lite0"
+BACKBONE = "efficientnet-lite0@96+crop24"  # object-centric: the square around the opponent
+GLOBAL = "efficientnet-lite0"  # the first design: the whole frame, pooled
 
 
-def build(variant: str, episodes: int, workers: int) -> Path:
+def build(variant: str, episodes: int, workers: int, network: str) -> Path:
     """Dataset with frames and features, and the run with the image path (resumable)."""
     data = HERE / "data" / f"mm-{variant}-{episodes}"
     run = HERE / "data" / f"mm-{variant}-{episodes}-run"
@@ -66,21 +70,23 @@ def build(variant: str, episodes: int, workers: int) -> Path:
     generate_dataset(
         scenario, data, episodes=episodes, seed=0, workers=workers, frames=FrameConfig()
     )
-    add_features(data, efficientnet_lite0())
+    add_features(data, backbone(network))
     info = json.loads((run / "run.json").read_text()) if (run / "run.json").is_file() else {}
     if "model" not in info:
         train(data, run)
-    if "multimodal" not in json.loads((run / "run.json").read_text()):
-        train_multimodal(load_dataset(data), run, backbone=BACKBONE)
+    entry = json.loads((run / "run.json").read_text()).get("multimodal", {})
+    # A new backbone or fusion setting refits the fusion; the trajectory model stays.
+    if entry.get("backbone") != network or entry.get("config") != FusionConfig().to_dict():
+        train_multimodal(load_dataset(data), run, backbone=network)
     return run
 
 
-def image_only_mass(run_folder: Path, variant: str, episodes: int) -> dict:
+def image_only_mass(run_folder: Path, variant: str, episodes: int, network: str) -> dict:
     """Mass on the true intent's mode at step 0 of the held-out episodes (module doc)."""
     data = load_dataset(HERE / "data" / f"mm-{variant}-{episodes}")
     run = load_run(run_folder)
     frames = data.episode_frames("val")
-    feats = data.episode_features(BACKBONE, "val")[:, 0]
+    feats = data.episode_features(network, "val")[:, 0]
     truth = data.episodes("val")["truth"]
     prior = run.scenario.hidden_prior
     intent = np.array([int(prior.component(jnp.asarray(g))) for g in truth])
@@ -106,9 +112,10 @@ def image_only_mass(run_folder: Path, variant: str, episodes: int) -> dict:
     }
 
 
-def study(run_folder: Path, variant: str, trials: int, workers: int) -> dict:
+def study(run_folder: Path, variant: str, trials: int, workers: int, network: str) -> dict:
     run = load_run(run_folder)
-    out = HERE / "data" / f"mm-{variant}-study-{trials}"
+    tag = "" if network == GLOBAL else f"-{network}"
+    out = HERE / "data" / f"mm-{variant}-study-{trials}{tag}"
     config = StudyConfig(trials=trials, planners=("GT", "B-PinE", "B-PinE+camera"))
     summary = run_study(run, out, config, workers=workers)
     keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "relative_cost_median",
@@ -157,6 +164,7 @@ def main() -> None:
     parser.add_argument(
         "--study-variants", default=None, help="variants whose studies run (default: all)"
     )
+    parser.add_argument("--backbone", default=BACKBONE, help=f"feature key (default {BACKBONE})")
     args = parser.parse_args()
     studied = args.variants if args.study_variants is None else args.study_variants
     sys.path.insert(0, str(HERE))
@@ -164,21 +172,33 @@ def main() -> None:
 
     out = HERE / "results" / "multimodal.json"
     # Each variant's figures are written as soon as they are measured; a run of some
-    # variants keeps the others' from the existing file.
+    # variants keeps the others' from the existing file. The top-level figures are those
+    # of `backbone`; `by_backbone` keeps every backbone's, and each study names its own.
     results = json.loads(out.read_text()) if out.is_file() else {}
+    if results and "backbone" not in results:  # written before backbones were recorded
+        keep = ("image_only_true_mode_mass", "image_only_detail", "mm_bpine_step_ms",
+                "mm_bpine_step_ms_p90", "perception_ms")  # fmt: skip
+        results["by_backbone"] = {GLOBAL: {k: results[k] for k in keep if k in results}}
+        for per in results.get("studies", {}).values():
+            per.setdefault("backbone", GLOBAL)
     results.update({"machine": machine(), "episodes": args.episodes, "trials": args.trials})
+    results["backbone"] = args.backbone
+    mine = results.setdefault("by_backbone", {}).setdefault(args.backbone, {})
     for variant in args.variants.split(","):
-        run = build(variant, args.episodes, args.workers)
-        mass = image_only_mass(run, variant, args.episodes)
+        run = build(variant, args.episodes, args.workers, args.backbone)
+        mass = image_only_mass(run, variant, args.episodes, args.backbone)
         print(variant, "image-only true-mode mass", mass)
         key = "truck" if variant == "type" else variant
-        results.setdefault("image_only_true_mode_mass", {})[key] = mass["image_trajectory"]
-        results.setdefault("image_only_detail", {})[variant] = mass
+        for place in (results, mine):
+            place.setdefault("image_only_true_mode_mass", {})[key] = mass["image_trajectory"]
+            place.setdefault("image_only_detail", {})[variant] = mass
         if variant in studied.split(","):
-            studies = results.setdefault("studies", {})
-            studies[variant] = study(run, variant, args.trials, args.workers)
-        if variant == "colour" or "mm_bpine_step_ms" not in results:
-            results.update(step_ms(run))  # the per-step cost, one variant's run
+            figures = study(run, variant, args.trials, args.workers, args.backbone)
+            results.setdefault("studies", {})[variant] = {**figures, "backbone": args.backbone}
+        if variant == "colour" or "mm_bpine_step_ms" not in mine:
+            step = step_ms(run)  # the per-step cost, one variant's run
+            results.update(step)
+            mine.update(step)
         with atomic_path(out) as tmp:
             tmp.write_text(json.dumps(results, indent=1) + "\n")
         print(f"wrote {out} ({variant})")

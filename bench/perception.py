@@ -6,9 +6,10 @@ Writes bench/results/perception.json with
   median over 5 runs of 100 frames, one process;
 - feature_ms_per_frame: EfficientNet-Lite0 features per frame (JAX, float32), for batches
   of 1 (the planner's per-step perception) and 64 (caching a dataset), at 96 pixels and
-  resized to 224; median of 5 runs after JIT warm-up;
+  resized to 224, and of the object-centric backbone (`_crop24`: the 24-pixel square
+  around a vehicle, resized to 96); median of 5 runs after JIT warm-up;
 - perception_step_ms: one planning step's perception of one opponent, frame to
-  features (render + backbone, batch 1, 96 px).
+  features (render + the object-centric backbone, batch 1, 96 px).
 
 Usage: python bench/perception.py
 """
@@ -25,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from inverse_games._io import atomic_path
-from inverse_games.perception import efficientnet_lite0
+from inverse_games.perception import backbone, efficientnet_lite0
 from inverse_games.rendering import Camera, IntersectionRenderer, NuisanceRange, sample_looks
 from inverse_games.scenarios import Intersection
 
@@ -66,6 +67,17 @@ def feature_ms(batch: int, size: int, resize: int | None) -> float:
     return 1e3 * _median_time(lambda: run(frames).block_until_ready()) / batch
 
 
+def crop_feature_ms(batch: int) -> float:
+    """The object-centric backbone (`efficientnet-lite0@96+crop24`): the 24-pixel square
+    around a vehicle of a 96 px frame, resized to 96."""
+    crop = backbone("efficientnet-lite0@96+crop24")
+    run = jax.jit(jax.vmap(crop))
+    frames = jnp.asarray(np.random.default_rng(0).integers(0, 256, (batch, 96, 96, 3)), jnp.uint8)
+    centres = jnp.full((batch, 2), 40.0)
+    run(frames, centres).block_until_ready()
+    return 1e3 * _median_time(lambda: run(frames, centres).block_until_ready()) / batch
+
+
 def main() -> None:
     sys.path.insert(0, str(HERE))
     from solver import machine
@@ -77,9 +89,11 @@ def main() -> None:
         f"batch{b}_{s}px" + ("" if r is None else f"_resized{r}"): feature_ms(b, s, r)
         for b, s, r in ((1, 96, None), (64, 96, None), (1, 96, 224), (64, 96, 224))
     }
+    for b in (1, 64):
+        results["feature_ms_per_frame"][f"batch{b}_96px_crop24"] = crop_feature_ms(b)
     print("feature ms/frame:", results["feature_ms_per_frame"])
     results["perception_step_ms"] = (
-        1e3 / results["frames_per_s"]["96"] + results["feature_ms_per_frame"]["batch1_96px"]
+        1e3 / results["frames_per_s"]["96"] + results["feature_ms_per_frame"]["batch1_96px_crop24"]
     )
     print(f"perception per step: {results['perception_step_ms']:.1f} ms")
     out = HERE / "results" / "perception.json"

@@ -19,9 +19,16 @@ Writes bench/results/scale.json with, measured side by side in one run on this m
   (`$INVERSE_GAMES_CPU_DEVICES`; bench/_scale_devices.py);
 - simulate_episode_steps_per_s `{"1": .., "all": ..}` and simulate_speedup_all_devices:
   64 episodes x 30 closed-loop steps in lockstep, as the episode fit replays them.
+- train_to_plateau_min (`--part train`, not in `all`): whole-process wall minutes of
+  `inverse-games train` with its defaults (the episodes method, every device) on the
+  700-episode intersection dataset bench/vae.py uses (bench/data/intersection-700-noise0.01,
+  made if missing); standing target <= 30, from 50.5 on one device. `train_run` gives
+  the run's episode-fit seconds and losses beside the shipped model's
+  (`pretrained:intersection-episodes`, one device).
 
-Usage: python bench/scale.py [--out DIR] [--part all|cli|devices] (about 15 minutes on 2
-cores; one part keeps the other's figures from the existing scale.json)
+Usage: python bench/scale.py [--out DIR] [--part all|cli|devices|train] (about 15 minutes
+on 2 cores, and 30 more for `train`; one part keeps the others' figures from the existing
+scale.json)
 """
 
 from __future__ import annotations
@@ -73,7 +80,7 @@ def timed_command(cmd: list[str], env: dict) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", type=Path, default=HERE / "data" / "scale")
-    parser.add_argument("--part", choices=("all", "cli", "devices"), default="all")
+    parser.add_argument("--part", choices=("all", "cli", "devices", "train"), default="all")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from solver import machine
@@ -85,6 +92,8 @@ def main() -> int:
         result.update(cli_figures(args.out))
     if args.part in ("all", "devices"):
         result.update(device_figures(args.out))
+    if args.part == "train":
+        result.update(train_figures(HERE / "data" / "scale-train"))
     result.pop("not_measured", None)
     print(json.dumps(result, indent=1))
     with atomic_path(out) as tmp:
@@ -127,6 +136,44 @@ def device_figures(folder: Path) -> dict:
         },
         "simulate_speedup_all_devices": sides["all"]["simulate_episode_steps_per_s"]
         / sides["1"]["simulate_episode_steps_per_s"],
+    }
+
+
+def train_figures(folder: Path) -> dict:
+    """`inverse-games train` with its defaults on the paper's dataset (module doc)."""
+    from inverse_games import _devices
+    from inverse_games.data import generate_dataset
+    from inverse_games.inference import pretrained
+    from inverse_games.scenarios import Intersection
+
+    data = HERE / "data" / "intersection-700-noise0.01"
+    if not (data / "manifest.json").is_file():  # bench/vae.py's dataset
+        generate_dataset(
+            Intersection(), data, episodes=700, seed=0, workers=2, observation_noise=0.01
+        )
+    if folder.exists():  # a fresh run: a resumed one would not time the whole training
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    env = {**os.environ}
+    env.pop(_devices.ENV, None)
+    cmd = ["inverse-games", "train", "--data", str(data), "--out", str(folder / "run")]
+    timing = timed_command(cmd, env)
+    print(f"train: {timing}")
+
+    def summary(info: dict) -> dict:
+        last = info["history"][-1]
+        keep = ("episode_fit_s", "epoch_s", "episodes_fitted", "episodes_used")
+        out = {k: last[k] for k in keep if k in last}
+        out |= {k: last[k] for k in ("train_loss", "val_loss", "devices") if k in last}
+        return out
+
+    return {
+        "train_to_plateau_min": timing["process_s"] / 60,
+        "train_devices": _devices.core_count(),
+        "train_run": {
+            "all_devices": summary(json.loads((folder / "run" / "run.json").read_text())),
+            "shipped_one_device": summary(pretrained("intersection-episodes").info),
+        },
     }
 
 

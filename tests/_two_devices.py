@@ -93,6 +93,27 @@ out["train_params"] = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(*leaves
 out["train_moved"] = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(*moved, strict=True))
 out["train_loss"] = abs(float(steps["one"][2]) - float(steps["two"][2]))
 
+# A reference posterior's grid (an observation model with devices shards every column).
+from inverse_games.inference import grid_log_likelihood, grid_points  # noqa: E402
+
+points, _ = grid_points(scenario.hidden_box, 14)
+grids = [
+    grid_log_likelihood(
+        GameObservationModel(scenario, SemismoothNewton(), devices=d),
+        jnp.full(y.shape[1], 0.05),
+        y[0],
+        x0[0],
+        params[0],
+        points,
+        (14,),
+        width=7,
+    )  # fmt: skip
+    for d in (None, tuple(jax.devices()))
+]
+out["grid_ll"] = float(np.max(np.abs(grids[0][0] - grids[1][0])))
+out["grid_ll_spread"] = float(np.ptp(grids[0][0]))
+out["grid_failed"] = grids[0][1] + grids[1][1]
+
 # Closed-loop simulation (the episode fit's replays): every step's solves split.
 from inverse_games.simulation import simulate  # noqa: E402
 
@@ -100,6 +121,19 @@ x0s, ps = scenario.sample_episodes(jax.random.split(jax.random.PRNGKey(7), 5))
 sims = [simulate(scenario, x0s, ps, steps=6, devices=d) for d in (None, jax.devices())]
 out["simulate_states"] = float(jnp.max(jnp.abs(sims[0].states - sims[1].states)))
 out["simulate_moved"] = float(jnp.max(jnp.abs(sims[0].states[:, -1] - sims[0].states[:, 0])))
+
+# A planner's step: the episodes' ordinary games split over the devices (solve_plan, as
+# the belief planners call it with BeliefSettings(devices=...)).
+from inverse_games.simulation import Belief, GameCarry, solve_plan  # noqa: E402
+
+warm = jnp.zeros((5, sol.mcp.z.shape[1]))
+belief = Belief(hypotheses=jnp.zeros((5, 1, 1)), weights=jnp.ones((5, 1)))
+plans = [
+    solve_plan(scenario, GameCarry(params=ps, warm=warm), x0s, belief, devices=d)
+    for d in (None, tuple(jax.devices()))
+]
+out["plan_controls"] = float(jnp.max(jnp.abs(plans[0][0].controls - plans[1][0].controls)))
+out["plan_ok"] = bool(jnp.all(plans[1][0].ok))
 
 # The count is fixed once JAX has started.
 try:

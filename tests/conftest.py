@@ -1,8 +1,11 @@
 """Test configuration shared by all test modules: float64 JAX, and the toy-line fixtures
 of the inference and CLI tests (a small dataset and a short training run on it)."""
 
+import atexit
 import os
+import shutil
 import signal
+import tempfile
 
 import jax
 
@@ -11,6 +14,7 @@ jax.config.update("jax_enable_x64", True)
 # leaves the tests' process as it is when a test calls `main()` in it, whatever the
 # order of the tests (commands started as processes get one device per core).
 jax.devices()
+from inverse_games._compile_cache import enable_compile_cache  # noqa: E402
 
 # A test runner started in the background of a non-interactive shell (`cmd &`) inherits
 # an ignored SIGINT, which its subprocesses keep across exec: the Ctrl-C tests would then
@@ -18,9 +22,16 @@ jax.devices()
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-# The CLI keeps compiled programs in the user's cache folder; the tests' commands (in this
-# process and in the ones it starts) must not read or fill it: each starts from nothing.
-os.environ["INVERSE_GAMES_COMPILE_CACHE"] = "off"
+# The CLI keeps compiled programs in the user's cache folder; the tests (this process and
+# the commands it starts) must not read or fill it. They share one cache of their own
+# instead, fresh for every session: after each folder's `jax.clear_caches()` below, and
+# in every command started as a process, a program compiled earlier in the session is
+# loaded rather than compiled again. A cache holds compiled programs only: every test
+# computes what it would alone.
+_SESSION_CACHE = tempfile.mkdtemp(prefix="inverse-games-tests-jax-")
+atexit.register(shutil.rmtree, _SESSION_CACHE, ignore_errors=True)
+os.environ["INVERSE_GAMES_COMPILE_CACHE"] = _SESSION_CACHE
+enable_compile_cache(_SESSION_CACHE)
 
 import pytest  # noqa: E402
 from _toy import ToyLine  # noqa: E402
@@ -91,7 +102,10 @@ def _free_compiled_code_between_folders(request):
 
 
 @pytest.fixture(scope="session")
-def docs_jax_cache(tmp_path_factory):
-    """One JAX compilation cache for every documentation block the tests run (the README's
-    and the tutorials' blocks solve the same games: later ones load the compiled steps)."""
-    return tmp_path_factory.mktemp("docs-jax-cache")
+def docs_jax_cache():
+    """The JAX compilation cache of every documentation block the tests run: the
+    session's (the README's and the tutorials' blocks solve the games the other tests
+    solve: they load the compiled steps)."""
+    from pathlib import Path
+
+    return Path(_SESSION_CACHE)

@@ -57,6 +57,26 @@ def test_two_device_simulation_equals_one_device(two_devices):
     assert two_devices["simulate_states"] <= 1e-12
 
 
+def test_two_device_reference_grid_equals_one_device(two_devices):
+    # 14 grid points in columns of 7 (each padded to 8 over the two devices).
+    assert two_devices["grid_failed"] == 0 and two_devices["grid_ll_spread"] > 1.0
+    assert two_devices["grid_ll"] <= 1e-9
+
+
+def test_two_device_planner_step_equals_one_device(two_devices):
+    assert two_devices["plan_ok"] and two_devices["plan_controls"] <= 1e-12
+
+
+def test_belief_settings_take_a_tuple_of_devices():
+    import jax
+
+    from inverse_games.planning import BeliefSettings
+
+    assert BeliefSettings(devices=tuple(jax.devices())).devices == tuple(jax.devices())
+    with pytest.raises(TypeError, match=r"tuple\(jax.devices\(\)\)"):
+        BeliefSettings(devices=list(jax.devices()))
+
+
 def test_device_count_is_refused_once_jax_has_started(two_devices):
     assert "before the first JAX computation" in two_devices["late_call"]
 

@@ -313,7 +313,7 @@ SIDE = [
     (lambda m: m["features"]["mean"]["files"]["shard-00000.npz"].pop("file"),
      f"{FEATURES} {FILE} lacks the key 'file'"),
     (lambda m: m["features"].__setitem__("bad key/", m["features"]["mean"]),
-     "'features' entry 'bad key/': a backbone key must be letters, digits and @._- only"),
+     "'features' entry 'bad key/': a backbone key must be letters, digits and @+._- only"),
     (lambda m: m["features"].__setitem__("mean", []), f"{FEATURES} must be an object, got []"),
 ]  # fmt: skip
 

@@ -116,3 +116,50 @@ def test_inputs_are_checked(fitted):
         )  # fmt: skip
     # The trajectory model's attributes are the base's.
     assert model.components == 2 and model.obs_dim == 4 and model.feature_dim == F
+
+
+def test_windowless_examples_teach_the_frame_alone():
+    """Frames seen before the first window (NaN observation rows) look different here:
+    their cue is in other channels. Fitted with them, the product expert reads such a
+    frame alone; fitted without them, it cannot (it never saw one)."""
+    from inverse_games.inference._multimodal import _validation_batch
+
+    rng = np.random.default_rng(3)
+    y, f, c, g = _data(4000, rng)
+    n_early = 2000
+    ce = rng.integers(0, 2, n_early)
+    fe = 0.3 * rng.standard_normal((n_early, F))
+    fe[np.arange(n_early), 2 + ce] += 3.0  # the early frames' cue: channels 2 and 3
+    config = VAEConfig(
+        components=2, decoder_widths=(), decoder_output="clip", likelihood_noise=NOISE
+    )
+    base = StructuredVAE(config, y.mean(0), y.std(0), ((-1.0,), (1.0,)), key=jax.random.PRNGKey(0))
+    base = with_box_prior(base, np.array([0.5, 0.5]), MEANS[:, None], np.full((2, 1), STD))
+    ge = np.clip(MEANS[ce] + STD * rng.standard_normal(n_early), -1, 1)
+    masses = {}
+    for name, extra in (("with", n_early), ("without", 0)):
+        yy = np.concatenate([y, np.full((extra, len(A)), np.nan)])
+        ff, cc = np.concatenate([f, fe[:extra]]), np.concatenate([c, ce[:extra]])
+        gg = np.concatenate([g, ge[:extra]])[:, None]
+        model = MultiModalVAE(
+            base, ff.mean(0), ff.std(0) + 1e-3, fusion="product", widths=(32,), tower=16,
+            key=jax.random.PRNGKey(1),
+        )  # fmt: skip
+        model, _, _ = fit_multimodal(
+            model, yy, ff, cc, gg, key=jax.random.PRNGKey(2), steps=600, batch_size=256
+        )
+        test = 0.3 * rng.standard_normal((100, F))
+        tc = rng.integers(0, 2, 100)
+        test[np.arange(100), 2 + tc] += 3.0
+        _, mass, _ = _moments(model, None, test)
+        masses[name] = float(np.mean(np.where(tc == 1, mass, 1 - mass)))
+    assert masses["with"] > 0.95 and masses["without"] < 0.8
+    # Held out, a windowless example is shown as a frame alone in every subset.
+    batch = _validation_batch(model, (np.full((1, len(A)), np.nan), fe[:1], ce[:1], ge[:1, None]),
+                              jnp.float64)  # fmt: skip
+    assert np.all(np.asarray(batch[2]) == 0) and np.all(np.asarray(batch[3]) == 1)
+    assert np.all(np.isfinite(np.asarray(batch[0])))
+    with pytest.raises(ValueError, match="row 1 is partly NaN"):
+        bad = y[:3].copy()
+        bad[1, 0] = np.nan
+        fit_multimodal(model, bad, f[:3], c[:3], g[:3, None], key=jax.random.PRNGKey(0), steps=1)

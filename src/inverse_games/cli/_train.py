@@ -31,8 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--backbone",
         default=None,
-        help="visual features with --modalities image,...: efficientnet-lite0 (default, the "
-        "frames as they are) or efficientnet-lite0@224 (resized to 224 px first)",
+        help="visual features with --modalities image,...: efficientnet-lite0@96+cropN "
+        "(default: the square around the opponent, N = a quarter of the frame's size, "
+        "resized to 96 px), efficientnet-lite0 (the whole frame, pooled) or "
+        "efficientnet-lite0@224 (the whole frame resized to 224 px first)",
     )
     parser.add_argument(
         "--fusion",
@@ -92,6 +94,9 @@ def _image_stage(args, out: Path) -> None:
         )
     from ..perception import backbone
 
+    if args.backbone is None:  # the opponent's square: 24 pixels of a 96-pixel frame
+        size = int(data.manifest["frames"]["size"])
+        args.backbone = f"efficientnet-lite0@96+crop{2 * max(4, round(size / 8))}"
     try:
         network = backbone(args.backbone)
     except ValueError as err:
@@ -113,7 +118,6 @@ def run(args: argparse.Namespace) -> int:
     modalities = _modalities(args.modalities)
     if "image" not in modalities and (args.backbone or args.fusion):
         raise ValueError("--backbone and --fusion are settings of --modalities image,trajectory")
-    args.backbone = args.backbone or "efficientnet-lite0"
     args.fusion = args.fusion or "product"
     out = Path(args.out)
     if out.exists() and not out.is_dir():

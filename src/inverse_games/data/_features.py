@@ -14,7 +14,9 @@ frames made with other settings are refused.
 
 A backbone is any object with `name` (str), `dim` (int) and `__call__(frame)` mapping
 one `(H, W, 3)` uint8 frame to `(dim,)` features under `jax.vmap`
-(`inverse_games.perception.AbstractBackbone`).
+(`inverse_games.perception.AbstractBackbone`). A `focused` one (`ObjectCrop`) is called
+as `backbone(frame, centre)` with the opponent's pixel position in that frame, from the
+episode's state through the frames' nominal camera (`subject_centres`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._io import atomic_path
-from ._format import DatasetError, read_manifest, sha256, whole_files, write_manifest
+from ._format import (
+    DatasetError,
+    load_shard,
+    read_manifest,
+    sha256,
+    whole_files,
+    write_manifest,
+)
 from ._frames import load_frames
 from ._manifest import FEATURE_KEY
 
@@ -38,7 +47,7 @@ REPAIR_FEATURES = "run the same add_features call (or `inverse-games features`) 
 def _key(backbone) -> str:
     name = getattr(backbone, "name", None)
     if not (isinstance(name, str) and FEATURE_KEY.fullmatch(name)):
-        raise ValueError(f"a backbone needs a `name` of letters, digits and @._-, got {name!r}")
+        raise ValueError(f"a backbone needs a `name` of letters, digits and @+._-, got {name!r}")
     dim = getattr(backbone, "dim", None)
     if not (isinstance(dim, int) and dim >= 1):
         raise ValueError(f"backbone {name!r}: `dim` must be a positive integer, got {dim!r}")
@@ -49,26 +58,54 @@ def features_name(key: str, shard_file: str) -> str:
     return f"features-{key}-" + shard_file.removeprefix("shard-")
 
 
-def compute_features(backbone, frames: np.ndarray, *, batch: int = 64) -> np.ndarray:
+def compute_features(
+    backbone, frames: np.ndarray, *, centres: np.ndarray | None = None, batch: int = 64
+) -> np.ndarray:
     """`(N, dim)` float32 features of frames `(N, H, W, 3)` uint8, `batch` at a time (the
-    last batch padded, so one compilation serves all)."""
+    last batch padded, so one compilation serves all). A `focused` backbone
+    (`ObjectCrop`) also takes each frame's pixel `centres` `(N, 2)`."""
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(
             f"compute_features: frames must be (N, H, W, 3) uint8, got {frames.shape} "
             f"{frames.dtype}"
         )
+    focused = getattr(backbone, "focused", False)
+    if focused != (centres is not None):
+        raise ValueError(
+            f"compute_features: backbone {backbone.name!r} "
+            + ("needs each frame's pixel centres" if focused else "takes no centres")
+        )
+    if focused:
+        centres = np.asarray(centres, np.float64)
+        if centres.shape != (len(frames), 2) or not np.all(np.isfinite(centres)):
+            raise ValueError(
+                f"compute_features: centres must be ({len(frames)}, 2) finite pixel "
+                f"positions, got {centres.shape}"
+            )
     out = np.empty((len(frames), backbone.dim), np.float32)
     for a in range(0, len(frames), batch):
-        chunk = frames[a : a + batch]
-        padded = np.concatenate([chunk, np.repeat(chunk[-1:], batch - len(chunk), 0)])
-        out[a : a + len(chunk)] = np.asarray(_batched(backbone, jnp.asarray(padded)))[: len(chunk)]
+        take = np.arange(a, min(a + batch, len(frames)))
+        take = np.concatenate([take, np.repeat(take[-1:], batch - len(take))])
+        args = (jnp.asarray(frames[take]),)
+        args += (jnp.asarray(centres[take]),) if focused else ()
+        out[a : a + batch] = np.asarray(_batched(backbone, *args))[: len(out[a : a + batch])]
     return out
 
 
 @eqx.filter_jit
-def _batched(model, frames):
-    return jax.vmap(model)(frames)
+def _batched(model, *inputs):
+    return jax.vmap(model)(*inputs)
+
+
+def subject_centres(manifest: dict, states: np.ndarray) -> np.ndarray:
+    """`(..., 2)` pixel positions of the opponent in states `(..., nx)` through the
+    dataset's nominal camera (the centres of `ObjectCrop`'s squares)."""
+    from ..rendering import Camera, IntersectionRenderer
+
+    renderer = IntersectionRenderer(camera=Camera(size=int(manifest["frames"]["size"])))
+    flat = states.reshape(-1, states.shape[-1])
+    return renderer.subject_pixels(flat).reshape(*states.shape[:-1], 2)
 
 
 def add_features(folder: str | Path, backbone, *, batch: int = 64, progress: bool = True) -> str:
@@ -107,7 +144,12 @@ def add_features(folder: str | Path, backbone, *, batch: int = 64, progress: boo
             arrays = load_frames(folder, shard, manifest)
             n, steps = arrays["frames"].shape[:2]
             flat = arrays["frames"].reshape(n * steps, *arrays["frames"].shape[2:])
-            feats = compute_features(backbone, flat, batch=batch).reshape(n, steps, -1)
+            centres = None
+            if getattr(backbone, "focused", False):  # the square around the opponent
+                states = load_shard(folder, shard)["states"]
+                centres = subject_centres(manifest, states).reshape(n * steps, 2)
+            feats = compute_features(backbone, flat, centres=centres, batch=batch)
+            feats = feats.reshape(n, steps, -1)
             name = features_name(key, shard["file"])
             with atomic_path(folder / name) as tmp:
                 with open(tmp, "wb") as f:

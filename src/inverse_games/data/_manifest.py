@@ -53,7 +53,7 @@ NUISANCE_FIELDS = (
 )
 FRAME_SIZES = (16, 1024)
 # A `features` entry per backbone key; the key names its files, so it is a plain name.
-FEATURE_KEY = re.compile(r"[A-Za-z0-9@._-]+")
+FEATURE_KEY = re.compile(r"[A-Za-z0-9@+._-]+")
 FEATURE_KEYS = ("dim", "frames", "files")
 FILE_KEYS = ("file", "sha256")
 _SHA256 = re.compile(r"[0-9a-f]{64}")
@@ -244,7 +244,7 @@ def _check_features(c: _Checker, store) -> None:
     for key, entry in store.items():
         place = f"the manifest's 'features' entry {key!r}"
         if not FEATURE_KEY.fullmatch(key):
-            c.fail(f"{place}: a backbone key must be letters, digits and @._- only")
+            c.fail(f"{place}: a backbone key must be letters, digits and @+._- only")
         c.keys(entry, place, FEATURE_KEYS)
         c.integer(entry, "dim", place, low=1)
         if entry["frames"] != {}:  # the frames' settings, or {} for features made without

@@ -316,6 +316,12 @@ def fit_multimodal(
     `q(c, z | subset)`, each example's modalities sub-sampled afresh every step
     (`subset_flags`). Adam with a cosine decay to 5%.
 
+    An example whose observation row is all NaN has no window: a frame seen before the
+    first full window (the opponent has just appeared). It enters the frame-only subset
+    only. Why: windows end at step `T` or later, so without such examples the image path
+    never sees the first frames of an episode, where the opponent is at the edge of the
+    view, and that is where a frame alone must give the belief.
+
     `validation`: `(observations, features, components, latents)` of held-out examples
     (other episodes). Every `check_every` steps their loss is measured, with every
     modality subset equally, and the encoder of the lowest one is returned (early
@@ -345,8 +351,9 @@ def fit_multimodal(
         )
     if validation is not None and not len(validation[0]):
         raise ValueError("fit_multimodal: the validation set is empty")
+    windowless = _windowless(y, "observations")
     dtype = model.base.obs_mean.dtype
-    y_norm = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(y, dtype)))
+    y_norm = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(np.nan_to_num(y), dtype)))
     encoder = model.encoder
     if isinstance(encoder, CueExpert):  # the frequencies the classifier will learn
         counts = np.bincount(c, minlength=n_c) + 0.5
@@ -377,6 +384,7 @@ def fit_multimodal(
             best = check(step)
         idx = rng.choice(n, size, replace=False)
         has_y, has_f = subset_flags(size, rng, dtype)
+        has_y, has_f = _without_windows(windowless[idx], has_y, has_f)
         encoder, opt_state, loss = _step(
             encoder, opt_state, model, jnp.asarray(y_norm[idx]), jnp.asarray(f[idx], dtype),
             jnp.asarray(has_y), jnp.asarray(has_f), jnp.asarray(c[idx]),
@@ -390,15 +398,39 @@ def fit_multimodal(
     return fitted, np.asarray(jnp.stack(losses)), val_losses
 
 
+def _windowless(y: np.ndarray, name: str) -> np.ndarray:
+    """`(N,)` rows of `y` that are all NaN (no window); a partly NaN row is refused."""
+    nan = np.isnan(y)
+    bad = nan.any(axis=1) & ~nan.all(axis=1) | np.isinf(y).any(axis=1)
+    if bad.any():
+        raise ValueError(
+            f"fit_multimodal: {name} row {int(np.argmax(bad))} is partly NaN or infinite "
+            "(a row of NaN is an example without a window; others must be finite)"
+        )
+    return nan.all(axis=1)
+
+
+def _without_windows(windowless, has_y, has_f):
+    """A windowless example is shown as a frame alone."""
+    return np.where(windowless, False, has_y).astype(has_y.dtype), np.where(
+        windowless, True, has_f
+    ).astype(has_f.dtype)
+
+
 def _validation_batch(model, validation, dtype):
-    """Held-out examples, each once per modality subset (`SUBSETS`)."""
+    """Held-out examples, each once per modality subset (`SUBSETS`; a windowless one as a
+    frame alone every time)."""
     y, f, c, z = (np.asarray(a) for a in validation)
-    y = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(y, dtype)))
+    windowless = np.tile(_windowless(y, "validation observations"), len(SUBSETS))
+    y = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(np.nan_to_num(y), dtype)))
     flags = np.asarray(SUBSETS, dtype)
+    has_y, has_f = _without_windows(
+        windowless, np.repeat(flags[:, 0], len(y)), np.repeat(flags[:, 1], len(y))
+    )
     rep = len(SUBSETS)
     return (
         jnp.asarray(np.tile(y, (rep, 1))), jnp.asarray(np.tile(f, (rep, 1)), dtype),
-        jnp.asarray(np.repeat(flags[:, 0], len(y))), jnp.asarray(np.repeat(flags[:, 1], len(y))),
+        jnp.asarray(has_y), jnp.asarray(has_f),
         jnp.asarray(np.tile(c, rep)), jnp.asarray(np.tile(z, (rep, 1)), dtype),
     )  # fmt: skip
 

@@ -33,7 +33,9 @@ class FusionConfig(eqx.Module):
     """Settings of the fused encoder and its fit: hidden `widths` of each tower and of
     the fusion network (the paper's encoder width, 512), the towers' output size
     `tower`, Adam `steps`, `batch_size`, `learning_rate`, the fraction of fitted training
-    episodes held out for early stopping, and the `seed`."""
+    episodes held out for early stopping, and the `seed`. `early_frames`: the frames
+    before each episode's first full window join the fit as frame-only examples (the
+    opponent has just appeared; without them the image path never sees those frames)."""
 
     fusion: str = eqx.field(default="product", static=True)
     widths: tuple[int, ...] = eqx.field(default=(512,), static=True)
@@ -43,6 +45,7 @@ class FusionConfig(eqx.Module):
     learning_rate: float = eqx.field(default=1e-3, static=True)
     held_out: float = eqx.field(default=0.1, static=True)
     seed: int = eqx.field(default=0, static=True)
+    early_frames: bool = eqx.field(default=True, static=True)
 
     def __check_init__(self):
         if self.fusion not in FUSIONS:
@@ -55,6 +58,8 @@ class FusionConfig(eqx.Module):
                 raise ValueError(f"FusionConfig: {name} must be an integer >= 1, got {value!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"FusionConfig: learning_rate must be > 0, got {self.learning_rate}")
+        if not isinstance(self.early_frames, bool):
+            raise ValueError(f"FusionConfig: early_frames must be a bool: {self.early_frames!r}")
         if not 0 < self.held_out < 1:
             raise ValueError(f"FusionConfig: held_out must lie in (0, 1), got {self.held_out}")
 
@@ -63,7 +68,7 @@ class FusionConfig(eqx.Module):
             "fusion": self.fusion, "widths": list(self.widths), "tower": self.tower,
             "steps": self.steps,
             "batch_size": self.batch_size, "learning_rate": self.learning_rate,
-            "held_out": self.held_out, "seed": self.seed,
+            "held_out": self.held_out, "seed": self.seed, "early_frames": self.early_frames,
         }  # fmt: skip
 
 
@@ -122,13 +127,23 @@ def train_multimodal(
     if not keep.any():
         raise RunError(f"{folder}: no training window belongs to a fitted episode")
     ep = windows["window_episode"][keep]
+    y, f = windows["observations"][keep], features[keep]
+    # The frames before the first full window (the opponent has just appeared) as
+    # examples without a window (NaN rows): the image path is asked for them alone.
+    early = int(dataset.manifest["window"])
+    if config.early_frames:
+        episode_ids = dataset.episodes("train")["episode"]
+        first = dataset.episode_features(backbone, "train")[:, :early]  # (n, T, F)
+        mine = np.array([int(e) in goal_of for e in episode_ids])
+        ep = np.concatenate([ep, np.repeat(episode_ids[mine], early)])
+        f = np.concatenate([f, first[mine].reshape(-1, f.shape[1])])
+        y = np.concatenate([y, np.full((int(mine.sum()) * early, y.shape[1]), np.nan)])
     goals = np.stack([goal_of[int(e)] for e in ep])
     c, z = latent_targets(base, goals)
     rng = np.random.default_rng(config.seed)
     ids = np.array(sorted(goal_of))
     held = set(rng.choice(ids, max(1, round(config.held_out * len(ids))), replace=False).tolist())
     val = np.array([int(e) in held for e in ep])
-    y, f = windows["observations"][keep], features[keep]
     key = jax.random.PRNGKey(config.seed)
     model = MultiModalVAE(
         base, f[~val].mean(0), f[~val].std(0) + 1e-3, fusion=config.fusion,

@@ -3,20 +3,23 @@
 `efficientnet_lite0()` is a frozen ImageNet backbone in JAX (EfficientNet-Lite0, weights
 from the `vision` extra, read without PyTorch and verified against the PyTorch port);
 `AbstractBackbone` is the interface a backbone of your own implements (DINO, CLIP from a
-local weights file). `inverse_games.data.add_features` caches a backbone's features with
-a dataset's frames.
+local weights file); `ObjectCrop` runs a backbone on the square around one vehicle
+(object-centric features, `crop(frame, centre)`). `inverse_games.data.add_features`
+caches a backbone's features with a dataset's frames.
 
     backbone = efficientnet_lite0()
     features = jax.vmap(backbone)(frames)  # (N, 96, 96, 3) uint8 -> (N, 1280)
 """
 
 from ._backbone import AbstractBackbone
+from ._crop import ObjectCrop
 from ._efficientnet import EfficientNetLite0, backbone, efficientnet_lite0, weights_path
 from ._torch_file import WeightsError, read_state_dict
 
 __all__ = [
     "AbstractBackbone",
     "EfficientNetLite0",
+    "ObjectCrop",
     "WeightsError",
     "backbone",
     "efficientnet_lite0",

@@ -25,7 +25,7 @@ class AbstractBackbone(eqx.Module):
     @property
     @abc.abstractmethod
     def name(self) -> str:
-        """The key its features are cached under (letters, digits and @._-)."""
+        """The key its features are cached under (letters, digits and @+._-)."""
 
     @property
     @abc.abstractmethod

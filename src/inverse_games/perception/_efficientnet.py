@@ -20,6 +20,7 @@ import numpy as np
 from jaxtyping import Array, Float, UInt8
 
 from ._backbone import AbstractBackbone
+from ._crop import ObjectCrop
 from ._torch_file import WeightsError, read_state_dict
 
 WEIGHTS_SHA256 = "579344248a93e23026e6b78f1f6faf0bc1d282386f6c881cdbaacd49cabf77db"
@@ -60,6 +61,8 @@ class _Conv(eqx.Module):
     groups: int = eqx.field(static=True)
 
     def __call__(self, x: Float[Array, "H W C"]) -> Float[Array, "h w D"]:
+        if self.groups > 1 and self.kernel.shape[2] == 1:
+            return self._depthwise(x)
         y = jax.lax.conv_general_dilated(
             x[None],
             self.kernel,
@@ -68,6 +71,27 @@ class _Conv(eqx.Module):
             dimension_numbers=("NHWC", "HWIO", "NHWC"),
             feature_group_count=self.groups,
         )[0]
+        return y + self.bias
+
+    def _depthwise(self, x: Float[Array, "H W C"]) -> Float[Array, "h w C"]:
+        # A depthwise convolution as the sum of its k^2 shifted, strided slices times one
+        # kernel tap each. Why: XLA:CPU runs grouped convolutions (feature_group_count =
+        # channels) through a slow generic path; the slices fuse into one elementwise
+        # loop, about 10 times faster for this network at 96 px. Same "SAME" padding.
+        k, s = self.kernel.shape[0], self.stride
+        c, pads, out = x.shape[2], [], []
+        for n in (x.shape[0], x.shape[1]):
+            size = -(-n // s)
+            total = max((size - 1) * s + k - n, 0)
+            pads.append((total // 2, total - total // 2))
+            out.append(size)
+        xp = jnp.pad(x, (*pads, (0, 0)))
+        y = None
+        for i in range(k):
+            for j in range(k):
+                end = (i + (out[0] - 1) * s + 1, j + (out[1] - 1) * s + 1, c)
+                tap = jax.lax.slice(xp, (i, j, 0), end, (s, s, 1)) * self.kernel[i, j, 0]
+                y = tap if y is None else y + tap
         return y + self.bias
 
 
@@ -167,9 +191,16 @@ def efficientnet_lite0(path: str | None = None, *, resize: int | None = None) ->
     return EfficientNetLite0(stem=stem, blocks=tuple(blocks), head=head, resize=resize)
 
 
-def backbone(name: str) -> EfficientNetLite0:
+def backbone(name: str) -> AbstractBackbone:
     """A built-in backbone by its `name` (the key its features are cached under):
-    `efficientnet-lite0`, or `efficientnet-lite0@SIZE` (frames resized to SIZE first)."""
+    `efficientnet-lite0`, or `efficientnet-lite0@SIZE` (frames resized to SIZE first),
+    either followed by `+cropN` for object-centric features of the `N`-pixel square
+    around a vehicle (`ObjectCrop`; for example `efficientnet-lite0@96+crop24`)."""
+    head, plus, crop = name.rpartition("+crop")
+    if plus:
+        if not crop.isdigit():
+            raise ValueError(f"unknown backbone {name!r}: +crop takes a pixel size (+crop24)")
+        return ObjectCrop(backbone(head), size=int(crop))
     if name == "efficientnet-lite0":
         return efficientnet_lite0()
     head, _, size = name.partition("@")

@@ -276,6 +276,7 @@ class BPinE(AbstractPlanner):
                 warm_starts=warm,
                 solver=self.settings.solver,
                 accept=cgame.accept(self.scenario.admissible),
+                devices=self.settings.devices,
             )
 
         sol = run(carry.warm)

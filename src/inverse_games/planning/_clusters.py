@@ -47,6 +47,9 @@ class BeliefSettings(eqx.Module):
             cluster, or `"medoid"` (`planning.medoids`), a sample of the cluster, which
             lies on the distribution where a mean can fall between its modes.
         solver: options of the game solves (`PLAN_SOLVER`).
+        devices: the episodes' game solves of every step are split over these devices
+            (`solve_games`; for example `tuple(jax.devices())`); `None` (default), one.
+            Only a batch of several episodes gains (a study, a fleet of vehicles).
     """
 
     samples: int = eqx.field(default=1000, static=True)
@@ -56,8 +59,18 @@ class BeliefSettings(eqx.Module):
     sampling_dtype: Literal["float32", "model"] = eqx.field(default="float32", static=True)
     representative: Literal["mean", "medoid"] = eqx.field(default="mean", static=True)
     solver: SemismoothNewton = PLAN_SOLVER
+    devices: tuple | None = eqx.field(default=None, static=True)
 
     def __check_init__(self):
+        if self.devices is not None and not (
+            isinstance(self.devices, tuple)
+            and self.devices
+            and all(isinstance(d, jax.Device) for d in self.devices)
+        ):
+            raise TypeError(
+                "belief planner: devices must be a non-empty tuple of jax.Device, for "
+                f"example tuple(jax.devices()); got {self.devices!r}"
+            )
         if self.hypotheses < 1:
             raise ValueError(f"belief planner: hypotheses must be >= 1, got {self.hypotheses}")
         if self.samples < self.hypotheses:

@@ -197,6 +197,7 @@ def _filter_kernel(planner: ExactBPinE, carry: ExactCarry, prev, now, idx):
         slots=planner.slots,
         solver=planner.settings.solver,
         accept=scenario.admissible,
+        devices=planner.settings.devices,
     )
     u = jnp.concatenate([c[:, 0] for c in sol.controls], axis=-1)  # first joint controls
     x_hat = jax.vmap(game.step)(x0, u)

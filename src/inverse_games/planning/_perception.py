@@ -41,8 +41,8 @@ class AbstractPerception(eqx.Module):
 
 
 @eqx.filter_jit
-def _batched(backbone, frames):
-    return jax.vmap(backbone)(frames)
+def _batched(backbone, *inputs):
+    return jax.vmap(backbone)(*inputs)
 
 
 class CameraPerception(AbstractPerception):
@@ -97,4 +97,10 @@ class CameraPerception(AbstractPerception):
         return out
 
     def features(self, looks, states, t: int):
-        return _batched(self.backbone, jnp.asarray(self.frames(looks, states, t)))
+        frames = jnp.asarray(self.frames(looks, states, t))
+        if not getattr(self.backbone, "focused", False):
+            return _batched(self.backbone, frames)
+        # Object-centric features: the square around where the opponent is observed.
+        camera = Camera(size=self.size)
+        centres = IntersectionRenderer(camera=camera).subject_pixels(np.asarray(states))
+        return _batched(self.backbone, frames, jnp.asarray(centres))

@@ -52,6 +52,7 @@ class BMAP(AbstractPlanner):
             history.current,
             belief,
             self.settings.solver,
+            devices=self.settings.devices,
         )
         return plan, (game_carry, known, hyps, keys)
 

@@ -118,6 +118,21 @@ class AbstractRenderer(eqx.Module):
         """One frame of a joint state (`poses_of`, then `render`)."""
         return self.render(self.poses_of(state), looks, nuisance)
 
+    def subject_pixels(
+        self, states: Float[np.ndarray, "n nx"], player: int = 1
+    ) -> Float[np.ndarray, "n 2"]:
+        """Pixel `(column, row)` of `player`'s position (default 1: the opponent) in
+        each joint state `(n, nx)`, through the nominal camera (no nuisance): where a
+        detector would put the vehicle, for object-centric features
+        (`inverse_games.perception.ObjectCrop`)."""
+        states = np.asarray(states, float)
+        if states.ndim != 2:
+            raise ValueError(f"subject_pixels: states must be (n, nx), got {states.shape}")
+        if not np.all(np.isfinite(states)):
+            raise ValueError("subject_pixels: states contain NaN or infinite values")
+        positions = np.stack([self.poses_of(s)[player, :2] for s in states]).reshape(-1, 2)
+        return self.camera.to_pixels(positions)
+
     def check_inputs(self, poses, looks) -> np.ndarray:
         poses = np.asarray(poses, float)
         if poses.ndim != 2 or poses.shape[1] != 3:

@@ -146,10 +146,13 @@ def solve_plan(
     state: Float[Array, "E nx"],
     belief: Belief,
     solver: SemismoothNewton = STEP_SOLVER,
+    *,
+    devices=None,
 ) -> tuple[Plan, GameCarry]:
     """One warm-started batched solve of the ordinary game with `carry.params`: the
     `Plan` (ego controls of the equilibrium) and the carry with the shifted warm start
-    (kept unchanged where the solve failed)."""
+    (kept unchanged where the solve failed). `devices`: the episodes' solves are split
+    over these (`solve_games`)."""
     sol = solve_games(
         cached_game(scenario),
         state,
@@ -157,6 +160,7 @@ def solve_plan(
         warm_starts=carry.warm,
         solver=solver,
         accept=scenario.admissible,
+        devices=devices,
     )
     warm = _next_warm(sol, carry.warm)
     plan = Plan(
