@@ -17,7 +17,9 @@ left), on this machine:
    run without it (trajectory only), GT as the reference: collision rates per group with
    Wilson intervals and the paired comparison (McNemar), minimum distance, cost relative
    to GT, steering effort;
-4. `mm_bpine_step_ms`: one B-PinE+camera planning step for one episode, perception
+4. docs/img/mm_snapshot_<variant>.png: one held-out opponent's posterior at step 0
+   (prior, frame only) and at step 15 (window, window + frame);
+5. `mm_bpine_step_ms`: one B-PinE+camera planning step for one episode, perception
    included (median over the steps 16..75 of a replayed episode), and
    `perception_ms` (render + features of one frame).
 
@@ -56,6 +58,7 @@ from inverse_games.inference import FusionConfig, load_run, train, train_multimo
 from inverse_games.perception import backbone  # noqa: E402
 from inverse_games.scenarios import Intersection  # noqa: E402
 from inverse_games.simulation import simulate  # noqa: E402
+from inverse_games.viz import plot_multimodal_posterior  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 BACKBONE = "efficientnet-lite0@96+crop24"  # object-centric: the square around the opponent
@@ -110,6 +113,45 @@ def image_only_mass(run_folder: Path, variant: str, episodes: int, network: str)
         "trajectory": float(np.mean(prior_mass)),
         "opponents": int(cued.sum()),
     }
+
+
+def snapshot(run_folder: Path, variant: str, episodes: int, network: str) -> Path:
+    """docs/img/mm_snapshot_<variant>.png: a held-out opponent that turns left (colour) or
+    a truck (type), its frame at step 0 and its posterior from the prior alone (what the
+    trajectory-only belief has then), the frame alone, and the first window with and
+    without the frame (step 15)."""
+    data = load_dataset(HERE / "data" / f"mm-{variant}-{episodes}")
+    run = load_run(run_folder)
+    frames = data.episode_frames("val")
+    episodes_val = data.episodes("val")
+    prior = run.scenario.hidden_prior
+    truth = episodes_val["truth"]
+    intent = np.array([int(prior.component(jnp.asarray(g))) for g in truth])
+    pick = frames["opponent_kind"] == 1 if variant == "type" else intent == 0
+    i = int(np.nonzero(pick)[0][0])
+    feats = data.episode_features(network, "val")[i]
+    window = int(data.manifest["window"])
+    states = episodes_val["states"][i]
+    windows = data.windows("val")  # the first window, as the sensor saw it (noisy)
+    first = (windows["window_episode"] == episodes_val["episode"][i]) & (
+        windows["window_start"] == 0
+    )
+    y = windows["observations"][np.argmax(first)]
+    key = jax.random.PRNGKey(0)
+    panels = {
+        "step 0, no window: prior": run.model.sample_prior(1000, key=key),
+        "step 0: frame only": run.model.sample_posterior(None, 1000, key=key, features=feats[0]),
+        f"step {window}: window only": run.model.sample_posterior(y, 1000, key=key),
+        f"step {window}: window + frame": run.model.sample_posterior(
+            y, 1000, key=key, features=feats[window]
+        ),
+    }
+    out = HERE.parent / "docs" / "img" / f"mm_snapshot_{variant}.png"
+    plot_multimodal_posterior(
+        run.scenario, frames["frames"][i, 0], states[0], panels, truth[i], out,
+        title=f"{variant} cue: a held-out opponent's posterior ({network})",
+    )  # fmt: skip
+    return out
 
 
 def study(run_folder: Path, variant: str, trials: int, workers: int, network: str) -> dict:
@@ -192,6 +234,7 @@ def main() -> None:
         for place in (results, mine):
             place.setdefault("image_only_true_mode_mass", {})[key] = mass["image_trajectory"]
             place.setdefault("image_only_detail", {})[variant] = mass
+        print("wrote", snapshot(run, variant, args.episodes, args.backbone))
         if variant in studied.split(","):
             figures = study(run, variant, args.trials, args.workers, args.backbone)
             results.setdefault("studies", {})[variant] = {**figures, "backbone": args.backbone}

@@ -41,7 +41,10 @@ from ._format import (
 from ._frames import load_frames
 from ._manifest import FEATURE_KEY
 
-REPAIR_FEATURES = "run the same add_features call (or `inverse-games features`) again to repair it"
+REPAIR_FEATURES = (
+    "run the same add_features call (or `inverse-games train --modalities image,...` "
+    "command) again to repair it"
+)
 
 
 def _key(backbone) -> str:
