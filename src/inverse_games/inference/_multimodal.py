@@ -412,9 +412,9 @@ def _windowless(y: np.ndarray, name: str) -> np.ndarray:
 
 def _without_windows(windowless, has_y, has_f):
     """A windowless example is shown as a frame alone."""
-    return np.where(windowless, False, has_y).astype(has_y.dtype), np.where(
-        windowless, True, has_f
-    ).astype(has_f.dtype)
+    has_y = np.where(windowless, 0, has_y).astype(has_y.dtype)
+    has_f = np.where(windowless, 1, has_f).astype(has_f.dtype)
+    return has_y, has_f
 
 
 def _validation_batch(model, validation, dtype):

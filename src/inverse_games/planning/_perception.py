@@ -79,9 +79,14 @@ class CameraPerception(AbstractPerception):
             "seeds": seeds.astype(np.int64),
         }
 
+    @property
+    def renderer(self) -> IntersectionRenderer:
+        """The camera's renderer (the frames and the opponent's pixel position)."""
+        return IntersectionRenderer(scenario=self.scenario, camera=Camera(size=self.size))
+
     def frames(self, looks, states, t: int) -> np.ndarray:
         """`(E, size, size, 3)` uint8 frames of the present states."""
-        renderer = IntersectionRenderer(scenario=self.scenario, camera=Camera(size=self.size))
+        renderer = self.renderer
         states = np.asarray(states)
         out = np.empty((len(states), self.size, self.size, 3), np.uint8)
         for e, state in enumerate(states):
@@ -101,6 +106,5 @@ class CameraPerception(AbstractPerception):
         if not getattr(self.backbone, "focused", False):
             return _batched(self.backbone, frames)
         # Object-centric features: the square around where the opponent is observed.
-        camera = Camera(size=self.size)
-        centres = IntersectionRenderer(camera=camera).subject_pixels(np.asarray(states))
+        centres = self.renderer.subject_pixels(np.asarray(states))
         return _batched(self.backbone, frames, jnp.asarray(centres))
