@@ -28,8 +28,13 @@ the others' figures; `by_backbone` keeps each backbone's, and each study names t
 backbone it ran with). Everything is resumable (datasets, runs and studies resume where
 they stopped). About 75 minutes per variant on 2 cores with the defaults.
 
+6. `--part s1` (run alone): `studies_s1`, the S1-screened study of each variant (GT
+   screens trials until `--s1-trials` are in S1; B-PinE with and without the camera on
+   exactly those, paired); `--part decoder`: `image_decoder`, the image decoder's
+   figures (on copies of the runs, fitted with the image decoder).
+
 Usage: python bench/multimodal.py [--episodes 300] [--trials 500] [--variants colour,type]
-[--study-variants colour] [--backbone efficientnet-lite0@96+crop24]
+[--study-variants colour] [--backbone efficientnet-lite0@96+crop24] [--part all|s1|decoder]
 """
 
 from __future__ import annotations
@@ -78,8 +83,13 @@ def build(variant: str, episodes: int, workers: int, network: str) -> Path:
     if "model" not in info:
         train(data, run)
     entry = json.loads((run / "run.json").read_text()).get("multimodal", {})
-    # A new backbone or fusion setting refits the fusion; the trajectory model stays.
-    if entry.get("backbone") != network or entry.get("config") != FusionConfig().to_dict():
+    # A new backbone or fusion setting refits the fusion; the trajectory model stays. The
+    # image decoder is not the studies' business (the planners do not use it): a run
+    # fitted without it is kept, and `--part decoder` fits one on a copy.
+    wanted, stored = FusionConfig().to_dict(), dict(entry.get("config") or {})
+    for name in ("decoder_widths", "decoder_steps"):
+        wanted.pop(name), stored.pop(name, None)
+    if entry.get("backbone") != network or stored != wanted:
         train_multimodal(load_dataset(data), run, backbone=network)
     return run
 
@@ -154,6 +164,67 @@ def snapshot(run_folder: Path, variant: str, episodes: int, network: str) -> Pat
     return out
 
 
+def decoder_figures(run_folder: Path, variant: str, episodes: int, network: str) -> dict:
+    """The image decoder `p(f | c, z)`, fitted on a copy of the run (the studies' run
+    stays as it was): its held-out likelihood against a Gaussian that ignores the latent;
+    from the frame alone at step 0, the true intent's mass by Bayes' rule over the decoder
+    (`frame_log_posterior`) beside the frame expert's; and the frames' log-evidence
+    `log p(f)`, of held-out frames of this variant against those of the other variant
+    (another look of the cars: frames unlike the fitted ones)."""
+    import shutil
+
+    from inverse_games.inference._train_multimodal import latent_targets
+
+    copy = run_folder.with_name(run_folder.name + "-decoder")
+    data = load_dataset(HERE / "data" / f"mm-{variant}-{episodes}")
+    entry = (
+        json.loads((copy / "run.json").read_text()).get("multimodal", {}) if copy.is_dir() else {}
+    )
+    if entry.get("backbone") != network or "image_decoder" not in entry:
+        shutil.rmtree(copy, ignore_errors=True)
+        shutil.copytree(run_folder, copy)
+        entry = train_multimodal(data, copy, backbone=network, progress=False)
+    model = load_run(copy).model
+    feats = data.episode_features(network, "val")[:, 0]
+    frames = data.episode_frames("val")
+    truth = data.episodes("val")["truth"]
+    intent, _ = latent_targets(model.base, truth)
+    cued = np.ones(len(truth), bool) if variant == "colour" else frames["opponent_kind"] == 1
+    keys = jax.random.split(jax.random.PRNGKey(0), len(truth))
+    post = jax.vmap(lambda f, k: model.frame_log_posterior(f, key=k))(jnp.asarray(feats), keys)
+    mass = np.exp(np.take_along_axis(np.asarray(post), intent[:, None], 1))[:, 0]
+
+    def log_p(f):  # log p(f) (nats per feature), every frame of the val episodes
+        f = f.reshape(-1, f.shape[-1])
+        ks = jax.random.split(jax.random.PRNGKey(1), len(f))
+        ev = jax.lax.map(
+            lambda a: model.frame_log_evidence(a[0], key=a[1], n=64), (jnp.asarray(f), ks)
+        )
+        return np.asarray(jax.nn.logsumexp(ev + model.base.prior_log_weights, axis=1)) / f.shape[1]
+
+    other = {"colour": "type", "type": "colour"}[variant]
+    own = log_p(data.episode_features(network, "val")[:, ::5])
+    alien = log_p(
+        load_dataset(HERE / "data" / f"mm-{other}-{episodes}").episode_features(network, "val")[
+            :, ::5
+        ]
+    )
+    low = np.quantile(own, 0.01)
+    decoder = entry["image_decoder"]
+    return {
+        "val_nll_per_feature": decoder["val_nll_per_feature"],
+        "baseline_nll_per_feature": decoder["baseline_nll_per_feature"],
+        "generative_true_mode_mass": float(mass[cued].mean()),
+        "opponents": int(cued.sum()),
+        "log_evidence_per_feature_median": float(np.median(own)),
+        f"log_evidence_per_feature_median_{other}_frames": float(np.median(alien)),
+        f"{other}_frames_below_own_1st_percentile": float(np.mean(alien < low)),
+        # P(an own frame's evidence > an other variant's frame's): 0.5 tells nothing apart
+        "evidence_auroc": float(np.mean(own[:, None] > alien[None, :])),
+        "frames": [int(own.size), int(alien.size)],
+    }
+
+
 def study(run_folder: Path, variant: str, trials: int, workers: int, network: str) -> dict:
     run = load_run(run_folder)
     tag = "" if network == GLOBAL else f"-{network}"
@@ -170,6 +241,27 @@ def study(run_folder: Path, variant: str, trials: int, workers: int, network: st
             for p, s in per.items()
         }
         for group, per in summary.items()
+    }
+
+
+def s1_study(run_folder: Path, variant: str, target: int, workers: int) -> dict:
+    """The S1-screened study (`run_group_study`): GT screens the variant's trials until
+    `target` are in S1, then B-PinE with and without the camera play exactly those; the
+    same figures as `study`, for S1."""
+    from inverse_games.evaluation import run_group_study
+
+    out = HERE / "data" / f"mm-{variant}-s1-{target}"
+    config = StudyConfig(planners=("B-PinE", "B-PinE+camera"))  # GT always runs
+    summary = run_group_study(load_run(run_folder), out, config, target=target, workers=workers)
+    names = {"B-PinE": "trajectory", "B-PinE+camera": "image_trajectory", "GT": "GT"}
+    keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "paired")
+    group = json.loads((out / "group.json").read_text())
+    return {
+        "S1": {
+            names[p]: {k: v for k, v in s.items() if k in keep} for p, s in summary["S1"].items()
+        },
+        "screened": group["screened"],
+        "threshold": group["threshold"],
     }
 
 
@@ -207,6 +299,12 @@ def main() -> None:
         "--study-variants", default=None, help="variants whose studies run (default: all)"
     )
     parser.add_argument("--backbone", default=BACKBONE, help=f"feature key (default {BACKBONE})")
+    parser.add_argument(
+        "--part", choices=("all", "decoder", "s1"), default="all",
+        help="'decoder': only the image decoder's figures (image_decoder), on copies of the "
+        "runs; 's1': only the S1-screened studies (studies_s1, --s1-trials S1 trials each)",
+    )  # fmt: skip
+    parser.add_argument("--s1-trials", type=int, default=200)
     args = parser.parse_args()
     studied = args.variants if args.study_variants is None else args.study_variants
     sys.path.insert(0, str(HERE))
@@ -226,6 +324,20 @@ def main() -> None:
     results.update({"machine": machine(), "episodes": args.episodes, "trials": args.trials})
     results["backbone"] = args.backbone
     mine = results.setdefault("by_backbone", {}).setdefault(args.backbone, {})
+    if args.part in ("decoder", "s1"):
+        for variant in args.variants.split(","):
+            run = HERE / "data" / f"mm-{variant}-{args.episodes}-run"
+            if args.part == "decoder":
+                figures = decoder_figures(run, variant, args.episodes, args.backbone)
+            else:
+                figures = s1_study(run, variant, args.s1_trials, args.workers)
+            print(variant, args.part, figures)
+            place = {"decoder": "image_decoder", "s1": "studies_s1"}[args.part]
+            results.setdefault(place, {})[variant] = {**figures, "backbone": args.backbone}
+        with atomic_path(out) as tmp:
+            tmp.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"wrote {out}")
+        return
     for variant in args.variants.split(","):
         run = build(variant, args.episodes, args.workers, args.backbone)
         mass = image_only_mass(run, variant, args.episodes, args.backbone)

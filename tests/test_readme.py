@@ -25,7 +25,7 @@ def test_the_quickstart_test_command_is_what_ci_runs():
     quickstart = text[text.index("## Quickstart") :]
     block = re.search(r"^```bash\n(.*?)^```", quickstart, re.DOTALL | re.MULTILINE)
     demo, test = block.group(1).strip().splitlines()
-    assert demo == "pip install . && inverse-games demo"
+    assert demo == 'pip install ".[vision]" && inverse-games demo'
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()
     assert ci[-1] == test
 

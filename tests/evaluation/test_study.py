@@ -537,7 +537,10 @@ def test_planner_names_and_b_pine_variants():
     from inverse_games.evaluation._planners import make_planner
     from inverse_games.scenarios import Intersection
 
-    with pytest.raises(ConfigError, match=r"'B-PinE\+camera' needs a run with the image"):
+    with pytest.raises(
+        ConfigError,
+        match=r"'B-PinE\+camera': CameraPerception.from_model: the model has no image path",
+    ):
         make_planner("B-PinE+camera", Intersection(), object(), StudyConfig())
     with pytest.raises(ConfigError, match="the exact belief reads no frames"):
         make_planner("B-PinE-exact+camera", Intersection(), object(), StudyConfig())

@@ -12,9 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from inverse_games.inference import StructuredVAE, VAEConfig
+from inverse_games.inference import MultiModalVAE, StructuredVAE, VAEConfig, fit_multimodal
 from inverse_games.inference._empirical import with_box_prior
-from inverse_games.inference._multimodal import MultiModalVAE, fit_multimodal
 
 A = np.array([1.0, 0.6, 0.3, 0.1])
 NOISE = 0.4  # the window's noise: one window leaves both modes possible, often
@@ -122,7 +121,7 @@ def test_windowless_examples_teach_the_frame_alone():
     """Frames seen before the first window (NaN observation rows) look different here:
     their cue is in other channels. Fitted with them, the product expert reads such a
     frame alone; fitted without them, it cannot (it never saw one)."""
-    from inverse_games.inference._multimodal import _validation_batch
+    from inverse_games.inference._fit_multimodal import _validation_batch
 
     rng = np.random.default_rng(3)
     y, f, c, g = _data(4000, rng)

@@ -95,7 +95,7 @@ def test_refit_moves_the_prior_to_the_goals_and_the_encoder_to_the_exact_posteri
     obs, x0, known = (np.asarray(a) for a in (y, batch.initial_states, batch.known))
     before = np.abs(_encoder_means(model, y) - _exact_posterior_means(model, batch, y, om)[0])
     fitted, history = refit(
-        model, om, obs, x0, known, key=jax.random.PRNGKey(3), rounds=2, steps=1500
+        model, om, obs, x0, known, key=jax.random.PRNGKey(3), rounds=2, steps=800
     )
     assert len(history) == 2 and all(h["converged"] == 1.0 for h in history)
 

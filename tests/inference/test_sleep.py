@@ -85,8 +85,8 @@ def test_only_the_encoder_learns_from_the_sleep_phase():
 def test_encoder_trained_by_the_sleep_phase_recovers_simulated_latents():
     model, batch, om = _setup()
     spread = 1.0
-    steps = 1500
-    opt = optax.adam(optax.cosine_decay_schedule(1e-2, steps))
+    steps = 700
+    opt = optax.adam(optax.cosine_decay_schedule(2e-2, steps))
     state = opt.init(eqx.filter(model.encoder, eqx.is_array))
     # The proposal is centred on the untrained encoder's estimates (in `train` it follows
     # the encoder; fixed here, the test checks the regression itself and costs half).

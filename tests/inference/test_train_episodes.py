@@ -6,6 +6,7 @@ posterior's under that prior (the toy's observation is affine in the goal)."""
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from _toy import ToyLine
@@ -118,11 +119,17 @@ def test_the_image_modality_adds_the_look_and_works_alone(
 
     data = load_dataset(_with_looks(toy_dataset, tmp_path / "data"))
     run_folder = Path(shutil.copytree(episodes_run, tmp_path / "run"))
-    config = FusionConfig(widths=(64,), steps=500, seed=1)
+    config = FusionConfig(widths=(64,), steps=500, seed=1, decoder_widths=(32,), decoder_steps=600)
     entry = train_multimodal(data, run_folder, backbone="look", config=config, progress=False)
     assert entry["feature_dim"] == 6 and entry["train_windows"] > entry["held_out_windows"] > 0
     run = load_run(run_folder)
     assert isinstance(run.model, MultiModalVAE)
+    # The image decoder is kept with the run: the look depends on the mode only, so
+    # knowing it explains the two cue features (1.42 nats per feature for a Gaussian that
+    # ignores the latent; the cue features' noise is a tenth of their spread).
+    decoder = entry["image_decoder"]
+    assert decoder["baseline_nll_per_feature"] > 1.2
+    assert decoder["val_nll_per_feature"] < decoder["baseline_nll_per_feature"] - 0.4
     val = data.windows("val")
     feats = data.window_features("look", "val")
     truth = val["window_truth"][:, 0]
@@ -134,6 +141,15 @@ def test_the_image_modality_adds_the_look_and_works_alone(
     # The frame alone: the look gives the mode on episodes the fit never saw.
     right = np.where(truth > 0, (frame_only > 0).mean(1), (frame_only < 0).mean(1))
     assert right.mean() > 0.95
+    # Bayes' rule over the image decoder (no classifier) reads the same mode.
+    from inverse_games.inference._train_multimodal import latent_targets
+
+    model = run.model
+    mode, _ = latent_targets(model.base, val["window_truth"])  # the truth's component
+    post = jax.vmap(lambda f, k: model.frame_log_posterior(f, key=k, n=64))(
+        jnp.asarray(feats), keys
+    )
+    assert np.exp(np.take_along_axis(np.asarray(post), mode[:, None], 1)).mean() > 0.95
     both = np.stack(
         [np.asarray(run.model.sample_posterior(y, 400, key=k, features=f)).mean(0)[0]
          for y, f, k in zip(val["observations"], feats, keys, strict=True)]

@@ -7,7 +7,9 @@ pretrained structured VAE's posterior along a left-turn episode of that dataset 
 learned prior; (4) a short training of a fresh VAE on the demo dataset; (5) planning with
 the belief: a short Monte Carlo study of the six planners (GT, B-PinE, B-MAP, R-MLE,
 BP-MLE, St-BP) with the pretrained VAE, and a picture of B-PinE's hypotheses and
-contingency branches along one left-turn trial.
+contingency branches along one left-turn trial; (6) the camera: the pretrained colour
+model reads new opponents' intents from their first frame, before any trajectory
+(`--no-camera` skips it; it needs the `vision` extra).
 """
 
 from __future__ import annotations
@@ -50,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=6,
         help="trials of the short planning study (default 6; 0 skips the planning part)",
+    )
+    parser.add_argument(
+        "--no-camera",
+        action="store_true",
+        help="skip the camera part (frames, visual features, the belief from a frame alone)",
     )
     parser.add_argument(
         "--collision",
@@ -155,6 +162,10 @@ def run(args: argparse.Namespace) -> int:
         from ._demo_planning import planning_part
 
         planning_part(out, args.study_trials)
+    if not args.no_camera and config.collision == "soft":
+        from ._demo_camera import camera_part
+
+        camera_part(out)
     return 0
 
 

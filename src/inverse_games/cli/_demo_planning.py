@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -9,7 +10,11 @@ DEMO_STEPS = 60  # enough for the cars to meet and part (they cross around step 
 SNAPSHOT_STEPS = (16, 26, 36, 46)
 
 
-def planning_part(out: Path, trials: int, steps: int = DEMO_STEPS) -> None:
+def planning_part(
+    out: Path, trials: int, steps: int = DEMO_STEPS, planners: tuple[str, ...] | None = None
+) -> None:
+    """The demo's study: `trials` trials of `steps` steps, of the paper's six planners (or
+    `planners`), then B-PinE's branches along a left-turn trial."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -26,10 +31,12 @@ def planning_part(out: Path, trials: int, steps: int = DEMO_STEPS) -> None:
     run = pretrained("intersection")
     scenario = run.scenario
     config = StudyConfig(trials=trials, chunk=trials, steps=steps)
+    if planners is not None:
+        config = dataclasses.replace(config, planners=tuple(planners))
     folder = out / "study"
     print(
-        f"  planning study: {trials} trials x 6 planners ({steps} steps each) with the "
-        f"pretrained VAE into {folder}"
+        f"  planning study: {trials} trials x {len(config.run_planners)} planners "
+        f"({steps} steps each) with the pretrained VAE into {folder}"
     )
     t0 = time.perf_counter()
     summary = run_study(run, folder, config, progress=False)

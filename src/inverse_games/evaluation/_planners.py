@@ -132,31 +132,12 @@ def make_planner(name: str, scenario: AbstractScenario, model, config) -> Abstra
 
 
 def _camera(scenario, model, name):
-    from ..perception import backbone
     from ..planning import CameraPerception
 
-    network = getattr(model, "backbone", None)
-    if network is None or not hasattr(model, "feature_dim"):
-        raise ConfigError(
-            f"[study] planners: {name!r} needs a run with the image modality "
-            "(`inverse-games train --modalities image,trajectory`)"
-        )
-    from ..rendering import NuisanceRange
-
-    frames = model.frame_settings
-    if frames.get("cue", scenario.cue) != scenario.cue:
-        raise ConfigError(
-            f"[study] planners: {name!r}: the model saw frames with the {frames['cue']!r} cue, "
-            f"the study's scenario has {scenario.cue!r}"
-        )
-    nuisance = dict(frames.get("nuisance") or {})
-    if "brightness" in nuisance:
-        nuisance["brightness"] = tuple(nuisance["brightness"])
-    # The camera draws frames as the model's training frames were drawn.
-    return CameraPerception(
-        scenario, backbone(network), size=int(frames.get("size", 96)),
-        nuisance=NuisanceRange(**nuisance),
-    )  # fmt: skip
+    try:
+        return CameraPerception.from_model(scenario, model)
+    except ValueError as err:
+        raise ConfigError(f"[study] planners: {name!r}: {err}") from None
 
 
 def make_planners(scenario: AbstractScenario, model, config) -> dict[str, AbstractPlanner | None]:

@@ -23,6 +23,8 @@ from ._deconvolve import deconvolve
 from ._elbo import Batch, GameObservationModel, LossTerms, Prediction, gaussian_nll, negative_elbo
 from ._empirical import is_box_map, with_box_prior
 from ._episodes import EpisodeEstimates, EpisodeTiles, episode_tiles, fit_episodes
+from ._feature_decoder import FeatureDecoder, fit_feature_decoder
+from ._fit_multimodal import fit_multimodal
 from ._metrics import (
     MixtureModes,
     PriorReport,
@@ -34,7 +36,7 @@ from ._metrics import (
     prior_report,
 )
 from ._model import MLP, StructuredVAE, gaussian_kl, moment_matched_prior
-from ._multimodal import CueExpert, FusedEncoder, MultiModalVAE, fit_multimodal
+from ._multimodal import CueExpert, FusedEncoder, MultiModalVAE
 from ._reference import (
     GridPosterior,
     ReferenceCacheError,
@@ -53,9 +55,11 @@ from ._train_multimodal import FusionConfig, train_multimodal
 
 __all__ = [
     "CueExpert",
+    "FeatureDecoder",
     "FusedEncoder",
     "FusionConfig",
     "MultiModalVAE",
+    "fit_feature_decoder",
     "fit_multimodal",
     "train_multimodal",
     "is_box_map",

@@ -22,6 +22,11 @@ of two ways (`fusion`):
   stopping leaves it less sharp than the product. Kept for frames that carry more than
   the intent.
 
+Beside the encoder, an optional image decoder `p(f | c, z)` (`image_decoder`, a
+`FeatureDecoder`): the Gaussian likelihood of a frame's features under the generative
+model, for the evidence of a frame and the intent by Bayes' rule
+(`feature_log_likelihood`, `frame_log_evidence`, `frame_log_posterior`).
+
 Training is on real data: the targets are the episodes' goals estimated from their
 closed-loop replays (`fit_episodes`, accurate to about 0.005 against posterior widths of
 0.02), so no image has to be simulated, and the frames' looks (which colour or vehicle
@@ -33,10 +38,9 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
-import optax
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
+from ._feature_decoder import FeatureDecoder
 from ._model import MLP, StructuredVAE
 
 MODALITIES = ("trajectory", "image")
@@ -99,6 +103,7 @@ class MultiModalVAE(eqx.Module):
 
     base: StructuredVAE
     encoder: FusedEncoder | CueExpert
+    image_decoder: FeatureDecoder | None
     backbone: str = eqx.field(static=True)
     frames: tuple = eqx.field(static=True)
 
@@ -113,6 +118,7 @@ class MultiModalVAE(eqx.Module):
         tower: int = 256,
         backbone: str = "unknown",
         frames: dict | None = None,
+        decoder_widths: tuple[int, ...] | None = None,
         key: PRNGKeyArray,
     ):
         """`base`: the trajectory model (its prior, decoder and, for `"product"`, its
@@ -121,7 +127,9 @@ class MultiModalVAE(eqx.Module):
         and `tower` the towers' output size (`"joint"`); `backbone` the name of the
         features' backbone (`inverse_games.perception.backbone`) and `frames` the settings
         of the frames it saw (a dataset manifest's `"frames"` entry without its files:
-        size, nuisance, cue), both for the planners' camera (`frame_settings`)."""
+        size, nuisance, cue), both for the planners' camera (`frame_settings`);
+        `decoder_widths` the hidden widths of the image decoder `p(f | c, z)`
+        (`FeatureDecoder`; `None`: no image decoder)."""
         if fusion not in FUSIONS:
             raise ValueError(f"MultiModalVAE: fusion must be one of {FUSIONS}, got {fusion!r}")
         feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
@@ -137,6 +145,11 @@ class MultiModalVAE(eqx.Module):
         self.base = base
         self.backbone = backbone
         self.frames = _freeze(frames or {})
+        self.image_decoder = None
+        if decoder_widths is not None:
+            self.image_decoder = FeatureDecoder(
+                n_c, n_l, mean, std, widths=tuple(decoder_widths), key=jax.random.fold_in(key, 7)
+            )
         if fusion == "product":
             self.encoder = CueExpert(
                 MLP(mean.shape[0], n_c, widths, key=k_f), mean, std, base.prior_log_weights
@@ -170,7 +183,7 @@ class MultiModalVAE(eqx.Module):
 
     def __getattr__(self, name):
         # Everything the trajectory model knows (prior, decoder, box, noise) is `base`'s.
-        if name in ("base", "encoder", "backbone", "frames"):
+        if name in ("base", "encoder", "image_decoder", "backbone", "frames"):
             raise AttributeError(name)
         return getattr(self.base, name)
 
@@ -191,13 +204,7 @@ class MultiModalVAE(eqx.Module):
         if features is None:
             f, has_f = self.encoder.feature_mean, jnp.zeros((), dtype)
         else:
-            f = jnp.asarray(features, dtype)
-            if f.shape != (self.feature_dim,):
-                raise ValueError(
-                    f"MultiModalVAE: features have shape {f.shape}, the model reads "
-                    f"({self.feature_dim},) (the backbone it was trained with)"
-                )
-            has_f = jnp.ones((), dtype)
+            f, has_f = self._features(features), jnp.ones((), dtype)
         return y, f, has_y, has_f
 
     def _split(self, out):
@@ -242,6 +249,50 @@ class MultiModalVAE(eqx.Module):
     def sample_prior(self, n: int, *, key: PRNGKeyArray) -> Float[Array, "n d"]:
         return self.base.sample_prior(n, key=key)
 
+    def _image_decoder(self) -> FeatureDecoder:
+        if self.image_decoder is None:
+            raise ValueError(
+                "MultiModalVAE: this model has no image decoder (fit one with "
+                "FusionConfig(decoder_widths=...), the default of train_multimodal)"
+            )
+        return self.image_decoder
+
+    def _features(self, features):
+        f = jnp.asarray(features, self.base.obs_mean.dtype)
+        if f.shape != (self.feature_dim,):
+            raise ValueError(
+                f"MultiModalVAE: features have shape {f.shape}, the model reads "
+                f"({self.feature_dim},) (the backbone it was trained with)"
+            )
+        return f
+
+    def feature_log_likelihood(
+        self, features: Float[Array, " F"], c: Int[Array, ""], z: Float[Array, " L"]
+    ) -> Float[Array, ""]:
+        """The image decoder's `log p(f | c, z)` (nats) of a frame's features `(F,)` for
+        component `c` and latent `z` `(L,)` (`FeatureDecoder`)."""
+        return self._image_decoder().log_likelihood(self._features(features), c, z)
+
+    def frame_log_evidence(
+        self, features: Float[Array, " F"], *, key: PRNGKeyArray, n: int = 256
+    ) -> Float[Array, " K"]:
+        """`log p(f | c)` per component `(K,)` (nats): the image decoder's likelihood
+        averaged over `n` draws of the prior's `p(z | c)` (a log-mean-exp). Low for every
+        component: a frame unlike those the model was fitted on."""
+        means, stds = self.base.prior_gaussians
+        return self._image_decoder().log_evidence(
+            self._features(features), means, stds, key=key, n=n
+        )
+
+    def frame_log_posterior(
+        self, features: Float[Array, " F"], *, key: PRNGKeyArray, n: int = 256
+    ) -> Float[Array, " K"]:
+        """`log p(c | f)` `(K,)` by Bayes' rule over the generative model: the prior's
+        weights times `frame_log_evidence`, normalised. The encoder's frame expert is a
+        classifier of the same; this route needs no classifier."""
+        log_e = self.frame_log_evidence(features, key=key, n=n)
+        return jax.nn.log_softmax(self.base.prior_log_weights + log_e)
+
     def astype(self, dtype) -> MultiModalVAE:
         return jax.tree_util.tree_map(
             lambda x: x.astype(dtype) if eqx.is_inexact_array(x) else x, self
@@ -266,175 +317,6 @@ def _thaw(value):
     return value
 
 
-def _log_q(model: MultiModalVAE, y, f, has_y, has_f, c, z):
-    log_w, means, stds = model.encode_masked(y, f, has_y, has_f)
-    m, s = means[c], stds[c]
-    return log_w[c] + jnp.sum(-0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi))
-
-
-def _loss(encoder, model, y, f, has_y, has_f, c, z):
-    if isinstance(encoder, CueExpert):  # the classifier's cross-entropy: -log q(c | f)
-        log_q = jax.vmap(encoder)(f)
-        return -jnp.mean(jnp.take_along_axis(log_q, c[:, None], axis=1))
-    model = eqx.tree_at(lambda m: m.encoder, model, encoder)
-    log_q = jax.vmap(_log_q, in_axes=(None, 0, 0, 0, 0, 0, 0))(model, y, f, has_y, has_f, c, z)
-    return -jnp.mean(log_q)
-
-
-@eqx.filter_jit
-def _step(encoder, opt_state, model, y, f, has_y, has_f, c, z, optimizer):
-    loss, grads = eqx.filter_value_and_grad(_loss)(encoder, model, y, f, has_y, has_f, c, z)
-    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(encoder, eqx.is_array))
-    return eqx.apply_updates(encoder, updates), opt_state, loss
-
-
-def subset_flags(n: int, rng: np.random.Generator, dtype) -> tuple[np.ndarray, np.ndarray]:
-    """Presence flags `(n,)` of each modality for `n` examples: both present for half,
-    the trajectory only and the frame only for a quarter each (`SUBSETS`)."""
-    pick = rng.choice(3, size=n, p=(0.5, 0.25, 0.25))
-    flags = np.asarray(SUBSETS, dtype)[pick]
-    return flags[:, 0], flags[:, 1]
-
-
-def fit_multimodal(
-    model: MultiModalVAE,
-    observations: Float[Array, "N k"],
-    features: Float[Array, "N F"],
-    components: Int[Array, " N"],
-    latents: Float[Array, "N L"],
-    *,
-    key: PRNGKeyArray,
-    steps: int = 6000,
-    batch_size: int = 256,
-    learning_rate: float = 1e-3,
-    validation: tuple | None = None,
-    check_every: int = 250,
-) -> tuple[MultiModalVAE, Float[np.ndarray, " steps"], list[float]]:
-    """The image path fitted to the examples: for `"product"`, the expert's
-    cross-entropy `-log q(c | f)` (the windows and latents are not used); for `"joint"`,
-    the fused encoder by maximum likelihood of the examples' `(c, z)` under
-    `q(c, z | subset)`, each example's modalities sub-sampled afresh every step
-    (`subset_flags`). Adam with a cosine decay to 5%.
-
-    An example whose observation row is all NaN has no window: a frame seen before the
-    first full window (the opponent has just appeared). It enters the frame-only subset
-    only. Why: windows end at step `T` or later, so without such examples the image path
-    never sees the first frames of an episode, where the opponent is at the edge of the
-    view, and that is where a frame alone must give the belief.
-
-    `validation`: `(observations, features, components, latents)` of held-out examples
-    (other episodes). Every `check_every` steps their loss is measured, with every
-    modality subset equally, and the encoder of the lowest one is returned (early
-    stopping). Why: the frames of one episode are all alike, so a network can learn to
-    recognise an episode from its frame noise and recall its goal; on new episodes that
-    is a confident wrong posterior. Returns the model, the losses `-mean log q` per
-    step, and the validation losses as `(step, loss)` pairs (empty without
-    `validation`); a non-finite validation loss raises `FloatingPointError`."""
-    y = np.asarray(observations)
-    f, c, z = np.asarray(features), np.asarray(components), np.asarray(latents)
-    n = len(y)
-    if not (len(f) == len(c) == len(z) == n > 0):
-        raise ValueError(
-            f"fit_multimodal: observations {y.shape}, features {f.shape}, components "
-            f"{c.shape} and latents {z.shape} must share a leading size > 0"
-        )
-    if y.shape[1:] != (model.obs_dim,) or f.shape[1:] != (model.feature_dim,):
-        raise ValueError(
-            f"fit_multimodal: windows ({model.obs_dim},) and features ({model.feature_dim},) "
-            f"per example, got {y.shape[1:]} and {f.shape[1:]}"
-        )
-    n_c, n_l = model.base.components, model.base.latent_dim
-    if z.shape[1:] != (n_l,) or c.ndim != 1 or not np.all((c >= 0) & (c < n_c)):
-        raise ValueError(
-            f"fit_multimodal: latents ({n_l},) per example and components in 0..{n_c - 1}, "
-            f"got latents {z.shape[1:]} and components in {c.min()}..{c.max()}"
-        )
-    if validation is not None and not len(validation[0]):
-        raise ValueError("fit_multimodal: the validation set is empty")
-    windowless = _windowless(y, "observations")
-    dtype = model.base.obs_mean.dtype
-    y_norm = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(np.nan_to_num(y), dtype)))
-    encoder = model.encoder
-    if isinstance(encoder, CueExpert):  # the frequencies the classifier will learn
-        counts = np.bincount(c, minlength=n_c) + 0.5
-        prior = jnp.asarray(np.log(counts / counts.sum()), dtype)
-        encoder = eqx.tree_at(lambda e: e.log_label_prior, encoder, prior)
-    schedule = optax.cosine_decay_schedule(float(learning_rate), int(steps), alpha=0.05)
-    optimizer = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
-    opt_state = optimizer.init(eqx.filter(encoder, eqx.is_array))
-    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
-    size = min(batch_size, n)
-    losses, val_losses = [], []
-    best = (np.inf, encoder, 0)
-    if validation is not None:
-        val = _validation_batch(model, validation, dtype)
-
-    def check(step):
-        v = float(_loss(encoder, model, *val))
-        if not np.isfinite(v):
-            raise FloatingPointError(
-                f"fit_multimodal: the held-out loss is {v} at step {step} (the fit diverged; "
-                "lower the learning rate)"
-            )
-        val_losses.append((step, v))
-        return (v, encoder, step) if v < best[0] else best
-
-    for step in range(int(steps)):
-        if validation is not None and step % check_every == 0:
-            best = check(step)
-        idx = rng.choice(n, size, replace=False)
-        has_y, has_f = subset_flags(size, rng, dtype)
-        has_y, has_f = _without_windows(windowless[idx], has_y, has_f)
-        encoder, opt_state, loss = _step(
-            encoder, opt_state, model, jnp.asarray(y_norm[idx]), jnp.asarray(f[idx], dtype),
-            jnp.asarray(has_y), jnp.asarray(has_f), jnp.asarray(c[idx]),
-            jnp.asarray(z[idx], dtype), optimizer,
-        )  # fmt: skip
-        losses.append(loss)
-    if validation is not None:
-        best = check(int(steps))
-        encoder = best[1]
-    fitted = eqx.tree_at(lambda m: m.encoder, model, encoder)
-    return fitted, np.asarray(jnp.stack(losses)), val_losses
-
-
-def _windowless(y: np.ndarray, name: str) -> np.ndarray:
-    """`(N,)` rows of `y` that are all NaN (no window); a partly NaN row is refused."""
-    nan = np.isnan(y)
-    bad = nan.any(axis=1) & ~nan.all(axis=1) | np.isinf(y).any(axis=1)
-    if bad.any():
-        raise ValueError(
-            f"fit_multimodal: {name} row {int(np.argmax(bad))} is partly NaN or infinite "
-            "(a row of NaN is an example without a window; others must be finite)"
-        )
-    return nan.all(axis=1)
-
-
-def _without_windows(windowless, has_y, has_f):
-    """A windowless example is shown as a frame alone."""
-    has_y = np.where(windowless, 0, has_y).astype(has_y.dtype)
-    has_f = np.where(windowless, 1, has_f).astype(has_f.dtype)
-    return has_y, has_f
-
-
-def _validation_batch(model, validation, dtype):
-    """Held-out examples, each once per modality subset (`SUBSETS`; a windowless one as a
-    frame alone every time)."""
-    y, f, c, z = (np.asarray(a) for a in validation)
-    windowless = np.tile(_windowless(y, "validation observations"), len(SUBSETS))
-    y = np.asarray(jax.vmap(model.base.normalise)(jnp.asarray(np.nan_to_num(y), dtype)))
-    flags = np.asarray(SUBSETS, dtype)
-    has_y, has_f = _without_windows(
-        windowless, np.repeat(flags[:, 0], len(y)), np.repeat(flags[:, 1], len(y))
-    )
-    rep = len(SUBSETS)
-    return (
-        jnp.asarray(np.tile(y, (rep, 1))), jnp.asarray(np.tile(f, (rep, 1)), dtype),
-        jnp.asarray(has_y), jnp.asarray(has_f),
-        jnp.asarray(np.tile(c, rep)), jnp.asarray(np.tile(z, (rep, 1)), dtype),
-    )  # fmt: skip
-
-
 def multimodal_template(base, entry: dict) -> MultiModalVAE:
     """A `MultiModalVAE` of a run's architecture (values to be overwritten by a load)."""
     config = entry["config"]
@@ -444,5 +326,12 @@ def multimodal_template(base, entry: dict) -> MultiModalVAE:
         base, jnp.zeros((dim,), dtype), jnp.ones((dim,), dtype),
         fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
         tower=int(config["tower"]), backbone=str(entry["backbone"]),
-        frames=entry.get("frames"), key=jax.random.PRNGKey(0),
+        frames=entry.get("frames"), decoder_widths=_decoder_widths(entry),
+        key=jax.random.PRNGKey(0),
     )  # fmt: skip
+
+
+def _decoder_widths(entry: dict) -> tuple[int, ...] | None:
+    """The image decoder's widths of a run's `"multimodal"` entry (`None`: none kept)."""
+    decoder = entry.get("image_decoder")
+    return None if decoder is None else tuple(int(w) for w in decoder["widths"])

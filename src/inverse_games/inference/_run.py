@@ -150,6 +150,7 @@ PRETRAINED = {  # name -> folder in the package
     "intersection": "intersection-episodes",
     "intersection-episodes": "intersection-episodes",
     "intersection-elbo": "intersection",
+    "intersection-colour": "intersection-colour",
 }
 
 
@@ -170,6 +171,14 @@ def pretrained(name: str = "intersection") -> TrainedRun:
     epoch 18, where the validation loss reached its plateau (bench/vae.py's rule; 50
     minutes on 2 cores). Right mode mass, but its prior is stretched along the goal
     box's edges (docs/belief.md). Its `run.json` holds the run's history.
+
+    `"intersection-colour"`: a `MultiModalVAE` of the colour variant (`Intersection(cue=
+    "colour")`: a blue car turns left, a red one goes straight), the trajectory model
+    trained by episodes on 300 episodes with frames (bench/multimodal.py's dataset) and
+    the image path on their frames' object-centric features
+    (`efficientnet-lite0@96+crop24`), with a compact frame expert and image decoder
+    (`FusionConfig(widths=(64,), decoder_widths=(64,))`) so that the package stays small.
+    Its camera needs the `vision` extra.
     """
     if name not in PRETRAINED:
         raise ValueError(f"no pretrained run {name!r} (available: {list(PRETRAINED)})")

@@ -24,7 +24,9 @@ import numpy as np
 from ..data import Dataset
 from ._checkpoint import RunError, read_run, write_leaves, write_run
 from ._data import dataset_fingerprint
-from ._multimodal import FUSIONS, MultiModalVAE, fit_multimodal
+from ._feature_decoder import LOG_2PI, fit_feature_decoder
+from ._fit_multimodal import fit_multimodal
+from ._multimodal import FUSIONS, MultiModalVAE
 
 MULTIMODAL_FILE = "model-multimodal.eqx"
 
@@ -35,7 +37,10 @@ class FusionConfig(eqx.Module):
     `tower`, Adam `steps`, `batch_size`, `learning_rate`, the fraction of fitted training
     episodes held out for early stopping, and the `seed`. `early_frames`: the frames
     before each episode's first full window join the fit as frame-only examples (the
-    opponent has just appeared; without them the image path never sees those frames)."""
+    opponent has just appeared; without them the image path never sees those frames).
+    `decoder_widths`: the hidden widths of the image decoder `p(f | c, z)`
+    (`FeatureDecoder`, fitted `decoder_steps` Adam steps on the same examples, with the
+    same held-out episodes); `None` fits none."""
 
     fusion: str = eqx.field(default="product", static=True)
     widths: tuple[int, ...] = eqx.field(default=(512,), static=True)
@@ -46,13 +51,25 @@ class FusionConfig(eqx.Module):
     held_out: float = eqx.field(default=0.1, static=True)
     seed: int = eqx.field(default=0, static=True)
     early_frames: bool = eqx.field(default=True, static=True)
+    decoder_widths: tuple[int, ...] | None = eqx.field(default=(256,), static=True)
+    decoder_steps: int = eqx.field(default=3000, static=True)
 
     def __check_init__(self):
         if self.fusion not in FUSIONS:
             raise ValueError(f"FusionConfig: fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if not (self.widths and all(isinstance(w, int) and w >= 1 for w in self.widths)):
             raise ValueError(f"FusionConfig: widths must be positive integers, got {self.widths}")
-        for name in ("tower", "steps", "batch_size"):
+        widths = self.decoder_widths
+        if widths is not None and not (
+            isinstance(widths, tuple)
+            and widths
+            and all(isinstance(w, int) and w >= 1 for w in widths)
+        ):
+            raise ValueError(
+                f"FusionConfig: decoder_widths must be a tuple of positive integers or None, "
+                f"got {widths!r}"
+            )
+        for name in ("tower", "steps", "batch_size", "decoder_steps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"FusionConfig: {name} must be an integer >= 1, got {value!r}")
@@ -69,6 +86,8 @@ class FusionConfig(eqx.Module):
             "steps": self.steps,
             "batch_size": self.batch_size, "learning_rate": self.learning_rate,
             "held_out": self.held_out, "seed": self.seed, "early_frames": self.early_frames,
+            "decoder_widths": None if self.decoder_widths is None else list(self.decoder_widths),
+            "decoder_steps": self.decoder_steps,
         }  # fmt: skip
 
 
@@ -148,7 +167,7 @@ def train_multimodal(
     model = MultiModalVAE(
         base, f[~val].mean(0), f[~val].std(0) + 1e-3, fusion=config.fusion,
         widths=config.widths, tower=config.tower, backbone=backbone, frames=frames,
-        key=jax.random.fold_in(key, 0),
+        decoder_widths=config.decoder_widths, key=jax.random.fold_in(key, 0),
     )  # fmt: skip
     if progress:
         from tqdm.auto import tqdm
@@ -163,6 +182,21 @@ def train_multimodal(
         steps=config.steps, batch_size=config.batch_size, learning_rate=config.learning_rate,
         validation=(y[val], f[val], c[val], z[val]),
     )  # fmt: skip
+    decoder = None
+    if model.image_decoder is not None:  # the image decoder, on every example with a frame
+        fitted, _, decoder_val = fit_feature_decoder(
+            model.image_decoder, f[~val], c[~val], z[~val], key=jax.random.fold_in(key, 2),
+            steps=config.decoder_steps, batch_size=config.batch_size,
+            learning_rate=config.learning_rate, validation=(f[val], c[val], z[val]),
+        )  # fmt: skip
+        model = eqx.tree_at(lambda m: m.image_decoder, model, fitted)
+        decoder = {
+            "widths": list(config.decoder_widths),
+            "val_nll_per_feature": min(v for _, v in decoder_val),
+            # A Gaussian per feature that ignores the latent, on the same held-out frames:
+            # what the decoder's figure is to be read against.
+            "baseline_nll_per_feature": _baseline_nll(f[~val], f[val]),
+        }
     entry = {
         "backbone": backbone,
         "feature_dim": int(f.shape[1]),
@@ -176,9 +210,19 @@ def train_multimodal(
         "wall_s": time.perf_counter() - t0,
         "trajectory_model": trajectory_entry,
     }
+    if decoder is not None:
+        entry["image_decoder"] = decoder
     info["multimodal"] = entry
     digest = write_leaves(folder / MULTIMODAL_FILE, model)
     epoch = int(trajectory_entry.get("epoch", 1))
     info["model"] = {"file": MULTIMODAL_FILE, "sha256": digest, "epoch": epoch}
     write_run(folder, info)
     return entry
+
+
+def _baseline_nll(train: np.ndarray, held_out: np.ndarray) -> float:
+    """Mean negative log-likelihood per feature of `held_out` under independent Gaussians
+    fitted to `train` (in the normalised units `FeatureDecoder` is scored in)."""
+    mean, std = train.mean(0), train.std(0) + 1e-3
+    r = (held_out - mean) / std
+    return float(np.mean(0.5 * r**2) + 0.5 * LOG_2PI)

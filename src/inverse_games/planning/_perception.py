@@ -56,6 +56,33 @@ class CameraPerception(AbstractPerception):
     size: int = eqx.field(default=96, static=True)
     nuisance: NuisanceRange = NuisanceRange()
 
+    @classmethod
+    def from_model(cls, scenario: Intersection, model) -> CameraPerception:
+        """The camera a `MultiModalVAE` was fitted for: its backbone (by name,
+        `inverse_games.perception.backbone`) and its training frames' size and nuisance
+        (`model.frame_settings`), so that the planner's frames are drawn as those were."""
+        from ..perception import backbone
+
+        network = getattr(model, "backbone", None)
+        if network is None or not hasattr(model, "frame_settings"):
+            raise ValueError(
+                "CameraPerception.from_model: the model has no image path (a MultiModalVAE: "
+                "`inverse-games train --modalities image,trajectory`)"
+            )
+        frames = model.frame_settings
+        if frames.get("cue", scenario.cue) != scenario.cue:
+            raise ValueError(
+                f"CameraPerception.from_model: the model saw frames with the {frames['cue']!r} "
+                f"cue, the scenario has {scenario.cue!r}"
+            )
+        nuisance = dict(frames.get("nuisance") or {})
+        if "brightness" in nuisance:
+            nuisance["brightness"] = tuple(nuisance["brightness"])
+        return cls(
+            scenario, backbone(network), size=int(frames.get("size", 96)),
+            nuisance=NuisanceRange(**nuisance),
+        )  # fmt: skip
+
     def init(self, scenario, initial_states, true_params, *, key):
         if getattr(scenario, "cue", self.scenario.cue) != self.scenario.cue:
             raise ValueError(
