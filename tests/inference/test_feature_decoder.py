@@ -27,18 +27,18 @@ def _data(n, rng):
     return f, c, z
 
 
-def _exact_log_posterior(f):
-    """`log p(c | f)` `(n, K)`: the marginal of `f` given `c` is Gaussian,
-    `N(A_c + mu_c B, SIGMA^2 I + B^T diag(std_c^2) B)`, and p(c) is uniform."""
-    logs = np.stack(
-        [
-            multivariate_normal(
-                A[c] + MEANS[c] @ B, SIGMA**2 * np.eye(F) + B.T @ np.diag(STDS[c] ** 2) @ B
-            ).logpdf(f)
-            for c in range(K)
-        ],
-        axis=1,
+def _log_evidence(f):
+    """`log p(f | c)` `(n, K)`: the marginal of `f` given `c` is Gaussian,
+    `N(A_c + mu_c B, SIGMA^2 I + B^T diag(std_c^2) B)`."""
+    covs = [SIGMA**2 * np.eye(F) + B.T @ np.diag(STDS[c] ** 2) @ B for c in range(K)]
+    return np.stack(
+        [multivariate_normal(A[c] + MEANS[c] @ B, covs[c]).logpdf(f) for c in range(K)], axis=1
     )
+
+
+def _exact_log_posterior(f):
+    """`log p(c | f)` `(n, K)` (p(c) is uniform)."""
+    logs = _log_evidence(f)
     return logs - np.logaddexp(logs[:, :1], logs[:, 1:])
 
 
@@ -85,15 +85,7 @@ def test_bayes_over_the_decoder_gives_the_exact_posterior_of_the_component(fitte
     model = np.asarray(jax.nn.softmax(log_e, axis=1))[:, 1]
     assert np.mean(np.abs(model - exact)) < 0.03
     # The evidence itself, per frame, against the closed form
-    marg = np.stack(
-        [
-            multivariate_normal(
-                A[c] + MEANS[c] @ B, SIGMA**2 * np.eye(F) + B.T @ np.diag(STDS[c] ** 2) @ B
-            ).logpdf(f)
-            for c in range(K)
-        ],
-        axis=1,
-    )
+    marg = _log_evidence(f)
     assert np.median(np.abs(np.asarray(log_e) - marg)) < 0.3
 
 
