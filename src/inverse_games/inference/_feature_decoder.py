@@ -31,10 +31,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._model import MLP
+from ._refit import _optimizer
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -175,8 +175,7 @@ def fit_feature_decoder(
             "must be finite"
         )
     dtype = decoder.feature_mean.dtype
-    schedule = optax.cosine_decay_schedule(float(learning_rate), int(steps), alpha=0.05)
-    optimizer = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
+    optimizer = _optimizer(float(learning_rate), int(steps))  # Adam, cosine decay to 5%
     opt_state = optimizer.init(eqx.filter(decoder, eqx.is_array))
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
     size = min(batch_size, n)

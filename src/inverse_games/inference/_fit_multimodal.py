@@ -8,10 +8,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._multimodal import SUBSETS, CueExpert, MultiModalVAE
+from ._refit import _optimizer
 
 
 def _log_q(model: MultiModalVAE, y, f, has_y, has_f, c, z):
@@ -107,8 +107,7 @@ def fit_multimodal(
         counts = np.bincount(c, minlength=n_c) + 0.5
         prior = jnp.asarray(np.log(counts / counts.sum()), dtype)
         encoder = eqx.tree_at(lambda e: e.log_label_prior, encoder, prior)
-    schedule = optax.cosine_decay_schedule(float(learning_rate), int(steps), alpha=0.05)
-    optimizer = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
+    optimizer = _optimizer(float(learning_rate), int(steps))  # Adam, cosine decay to 5%
     opt_state = optimizer.init(eqx.filter(encoder, eqx.is_array))
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
     size = min(batch_size, n)
