@@ -31,10 +31,16 @@ they stopped). About 75 minutes per variant on 2 cores with the defaults.
 6. `--part s1` (run alone): `studies_s1`, the S1-screened study of each variant (GT
    screens trials until `--s1-trials` are in S1; B-PinE with and without the camera on
    exactly those, paired); `--part decoder`: `image_decoder`, the image decoder's
-   figures (on copies of the runs, fitted with the image decoder).
+   figures (on copies of the runs, fitted with the image decoder); `--part cnn`:
+   `end_to_end_cnn`, the small CNN trained end to end on the opponent's square of raw
+   pixels (`pixels@24+crop24`, on copies of the runs): image-only mass, fit time, step
+   cost; `--part tracking`: `tracking`, the study on `--tracking-trials` trials with the
+   vehicles tracking their plans through PID controllers, beside the same trials of the
+   study without.
 
 Usage: python bench/multimodal.py [--episodes 300] [--trials 500] [--variants colour,type]
-[--study-variants colour] [--backbone efficientnet-lite0@96+crop24] [--part all|s1|decoder]
+[--study-variants colour] [--backbone efficientnet-lite0@96+crop24]
+[--part all|s1|decoder|cnn|tracking]
 """
 
 from __future__ import annotations
@@ -68,6 +74,8 @@ from inverse_games.viz import plot_multimodal_posterior  # noqa: E402
 HERE = Path(__file__).resolve().parent
 BACKBONE = "efficientnet-lite0@96+crop24"  # object-centric: the square around the opponent
 GLOBAL = "efficientnet-lite0"  # the first design: the whole frame, pooled
+PIXELS = "pixels@24+crop24"  # the end-to-end alternative: the square's raw pixels
+CNN_FUSION = FusionConfig(expert="cnn", decoder_widths=None)
 
 
 def build(variant: str, episodes: int, workers: int, network: str) -> Path:
@@ -89,6 +97,7 @@ def build(variant: str, episodes: int, workers: int, network: str) -> Path:
     wanted, stored = FusionConfig().to_dict(), dict(entry.get("config") or {})
     for name in ("decoder_widths", "decoder_steps"):
         wanted.pop(name), stored.pop(name, None)
+    stored.setdefault("expert", "mlp")  # runs fitted before the CNN expert existed
     if entry.get("backbone") != network or stored != wanted:
         train_multimodal(load_dataset(data), run, backbone=network)
     return run
@@ -265,6 +274,81 @@ def s1_study(run_folder: Path, variant: str, target: int, workers: int) -> dict:
     }
 
 
+def cnn_figures(variant: str, episodes: int, workers: int) -> dict:
+    """The end-to-end alternative (`--part cnn`): the raw pixels of the opponent's square
+    (`PIXELS`) cached with the variant's dataset, and a copy of its run whose frame expert
+    is a small CNN trained on them (`FusionConfig(expert="cnn")`); the same image-only
+    figure as the frozen backbone's, the fit's wall time, and the planning step's cost
+    with this camera."""
+    import shutil
+
+    data = HERE / "data" / f"mm-{variant}-{episodes}"
+    source = build(variant, episodes, workers, BACKBONE)  # the studies' run, unchanged
+    run = HERE / "data" / f"mm-{variant}-{episodes}-run-cnn"
+    if not (run / "run.json").is_file():
+        shutil.copytree(source, run, dirs_exist_ok=True)
+    tic = time.perf_counter()
+    add_features(data, backbone(PIXELS))
+    cache_s = time.perf_counter() - tic
+    entry = json.loads((run / "run.json").read_text()).get("multimodal", {})
+    if entry.get("backbone") != PIXELS:
+        train_multimodal(load_dataset(data), run, backbone=PIXELS, config=CNN_FUSION)
+        entry = json.loads((run / "run.json").read_text())["multimodal"]
+    mass = image_only_mass(run, variant, episodes, PIXELS)
+    return {
+        "backbone": PIXELS,
+        "image_only_true_mode_mass": mass["image_trajectory"],
+        "image_only_detail": mass,
+        "fit_wall_s": entry["wall_s"],
+        "best_step": entry["best_step"],
+        "feature_cache_s": cache_s,
+        **step_ms(run),
+    }
+
+
+def tracking_figures(variant: str, trials: int, workers: int) -> dict:
+    """`--part tracking`: the study of `study` on the first `trials` trials with the
+    vehicles tracking their plans through PID controllers (`StudyConfig(tracking=True)`),
+    beside the same trials of the 500-trial study without tracking (its rows, re-
+    summarised with the same threshold), and the tracking error of GT's episodes."""
+    from inverse_games.evaluation import read_trials_csv, summarise
+    from inverse_games.simulation import PIDTracking
+
+    run_folder = build(variant, 300, workers, BACKBONE)
+    run = load_run(run_folder)
+    out = HERE / "data" / f"mm-{variant}-study-{trials}-tracking"
+    config = StudyConfig(trials=trials, planners=("GT", "B-PinE", "B-PinE+camera"), tracking=True)
+    with_pid = run_study(run, out, config, workers=workers)
+    threshold = with_pid["S1" if "S1" in with_pid else "S2"]["GT"]["threshold"]
+    reference = HERE / "data" / f"mm-{variant}-study-500-{BACKBONE}" / "trials.csv"
+    rows = [r for r in read_trials_csv(reference) if int(r["trial"]) < trials]
+    without = summarise(rows, threshold=threshold)
+    x0, params = trial_inputs(run.scenario, 0, 0, 16)
+    gt = simulate(run.scenario, x0, params, tracking=PIDTracking())
+    error = np.asarray(gt.tracking_error)
+    return {
+        "trials": trials,
+        "threshold": threshold,
+        "with_tracking": _study_figures(with_pid),
+        "without_tracking": _study_figures(without),
+        "tracking_error": {
+            "median": float(np.median(error)), "p90": float(np.percentile(error, 90)),
+            "max": float(error.max()), "episodes": len(error),
+            "sensor_noise": float(run.scenario.sensor_noise),
+        },
+    }  # fmt: skip
+
+
+def _study_figures(summary: dict) -> dict:
+    keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "relative_cost_median",
+            "steering_median", "paired")  # fmt: skip
+    names = {"B-PinE": "trajectory", "B-PinE+camera": "image_trajectory", "GT": "GT"}
+    return {
+        group: {names[p]: {k: v for k, v in st.items() if k in keep} for p, st in per.items()}
+        for group, per in summary.items()
+    }
+
+
 def step_ms(run_folder: Path) -> dict:
     run = load_run(run_folder)
     scenario = run.scenario
@@ -300,11 +384,14 @@ def main() -> None:
     )
     parser.add_argument("--backbone", default=BACKBONE, help=f"feature key (default {BACKBONE})")
     parser.add_argument(
-        "--part", choices=("all", "decoder", "s1"), default="all",
+        "--part", choices=("all", "decoder", "s1", "cnn", "tracking"), default="all",
         help="'decoder': only the image decoder's figures (image_decoder), on copies of the "
-        "runs; 's1': only the S1-screened studies (studies_s1, --s1-trials S1 trials each)",
+        "runs; 's1': only the S1-screened studies (studies_s1, --s1-trials S1 trials each); "
+        "'cnn': only the end-to-end CNN on raw pixels (end_to_end_cnn), on copies of the runs; "
+        "'tracking': only the study with PID tracking (tracking; --tracking-trials trials)",
     )  # fmt: skip
     parser.add_argument("--s1-trials", type=int, default=200)
+    parser.add_argument("--tracking-trials", type=int, default=200)
     args = parser.parse_args()
     studied = args.variants if args.study_variants is None else args.study_variants
     sys.path.insert(0, str(HERE))
@@ -322,6 +409,19 @@ def main() -> None:
         for per in results.get("studies", {}).values():
             per.setdefault("backbone", GLOBAL)
     results.update({"machine": machine(), "episodes": args.episodes, "trials": args.trials})
+    if args.part in ("cnn", "tracking"):  # the top-level figures stay the studies'
+        for variant in args.variants.split(","):
+            if args.part == "cnn":
+                figures = cnn_figures(variant, args.episodes, args.workers)
+            else:
+                figures = tracking_figures(variant, args.tracking_trials, args.workers)
+            print(variant, args.part, figures)
+            place = {"cnn": "end_to_end_cnn", "tracking": "tracking"}[args.part]
+            results.setdefault(place, {})[variant] = figures
+            with atomic_path(out) as tmp:
+                tmp.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"wrote {out}")
+        return
     results["backbone"] = args.backbone
     mine = results.setdefault("by_backbone", {}).setdefault(args.backbone, {})
     if args.part in ("decoder", "s1"):

@@ -90,6 +90,9 @@ def test_train_errors_are_one_line(toy_dataset, tmp_path, capsys):
         argv = ["--data", str(toy_dataset), "--out", str(tmp_path / "r"), "--modalities"]
         assert main(["train", *argv, modalities]) == 2
         assert words in capsys.readouterr().err
+    argv = ["--data", str(toy_dataset), "--out", str(tmp_path / "r"), "--expert", "cnn"]
+    assert main(["train", *argv]) == 2
+    assert "--expert are settings of --modalities image" in capsys.readouterr().err
     code = main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "r")])
     assert code == 2 and "no such dataset folder" in capsys.readouterr().err
     code = main(["posterior", "--run", str(tmp_path / "none"), "--data", str(toy_dataset)])

@@ -85,9 +85,17 @@ def test_refit_refuses_an_episodes_run(episodes_run, toy_dataset):
 
 
 # ---- the image modality on top (train_multimodal) ---------------------------------------------
-def _with_looks(dataset_folder, out):
-    """A copy of the toy dataset with cached "features" of a look: `3 e_m + noise` with `m`
-    the mode of the episode's goal (the colour cue's stand-in), one per state."""
+def _look_features(truth, n_states, rng):
+    """`3 e_m + noise` with `m` the mode of the episode's goal (the colour cue's stand-in),
+    one per state: `(E, S, 6)`."""
+    feats = 0.3 * rng.standard_normal((len(truth), n_states, 6)).astype(np.float32)
+    feats[np.arange(len(truth)), :, (truth[:, 0] > 0).astype(int)] += 3.0
+    return feats
+
+
+def _with_looks(dataset_folder, out, make=_look_features, name="look"):
+    """A copy of the toy dataset with cached "features" `make(truth, n_states, rng)` under
+    the backbone name `name` (default: a look, `_look_features`)."""
     import json
     import shutil
 
@@ -100,12 +108,11 @@ def _with_looks(dataset_folder, out):
     for shard in manifest["shards"]:
         with np.load(folder / shard["file"]) as a:
             truth, n_states = a["truth"], a["states"].shape[1]
-        feats = 0.3 * rng.standard_normal((len(truth), n_states, 6)).astype(np.float32)
-        feats[np.arange(len(truth)), :, (truth[:, 0] > 0).astype(int)] += 3.0
-        name = "features-look-" + shard["file"].removeprefix("shard-")
-        np.savez(folder / name, features=feats, episode=np.arange(*shard["episodes"]))
-        files[shard["file"]] = {"file": name, "sha256": sha256(folder / name)}
-    manifest["features"] = {"look": {"dim": 6, "frames": {}, "files": files}}
+        feats = make(truth, n_states, rng)
+        file = f"features-{name}-" + shard["file"].removeprefix("shard-")
+        np.savez(folder / file, features=feats, episode=np.arange(*shard["episodes"]))
+        files[shard["file"]] = {"file": file, "sha256": sha256(folder / file)}
+    manifest["features"] = {name: {"dim": int(feats.shape[-1]), "frames": {}, "files": files}}
     write_manifest(folder, manifest)
     return folder
 
@@ -166,3 +173,59 @@ def test_the_image_modality_adds_the_look_and_works_alone(
     assert run.info["multimodal"]["trajectory_model"]["file"] == "model-00001.eqx"
     with pytest.raises(RunError, match="trained by episodes"):
         train_multimodal(data, toy_run, backbone="look", config=config, progress=False)
+
+
+def _patch_pixels(truth, n_states, rng):
+    """8 x 8 RGB squares (`RawPixels` layout, flattened): grey noise with a 3 x 3 patch at
+    a random place, red where the goal is in the right mode and blue otherwise, its
+    brightness varied per frame. Why the place varies: a classifier must find the patch
+    (what convolutions are for), not read a fixed pixel."""
+    e, side = len(truth), 8
+    img = 0.5 + 0.05 * rng.standard_normal((e, n_states, side, side, 3))
+    red = truth[:, 0] > 0
+    colour = np.where(red[:, None], [0.9, 0.1, 0.1], [0.1, 0.1, 0.9])  # (E, 3)
+    for i in range(e):
+        for t in range(n_states):
+            r, c = rng.integers(0, side - 2, size=2)
+            img[i, t, r : r + 3, c : c + 3] = colour[i] * rng.uniform(0.7, 1.0)
+    return img.reshape(e, n_states, -1).astype(np.float32)
+
+
+def test_a_cnn_learns_the_look_from_raw_pixels(episodes_run, toy_dataset, tmp_path):
+    """`FusionConfig(expert="cnn")`: the frame expert is a CNN on the pixels, trained end
+    to end by the image path's loss; it must read the mode from new episodes' frames,
+    survive the save and load bit for bit, and refuse features that are not an image."""
+    import shutil
+
+    from inverse_games.inference import FusionConfig, train_multimodal
+    from inverse_games.inference._pixel_cnn import PixelCNN
+
+    data = load_dataset(_with_looks(toy_dataset, tmp_path / "data", _patch_pixels, "pixels@8"))
+    run_folder = Path(shutil.copytree(episodes_run, tmp_path / "run"))
+    config = FusionConfig(widths=(32,), steps=300, seed=1, decoder_widths=None, expert="cnn")
+    entry = train_multimodal(data, run_folder, backbone="pixels@8", config=config, progress=False)
+    assert entry["feature_dim"] == 192 and entry["config"]["expert"] == "cnn"
+    model = load_run(run_folder).model
+    assert isinstance(model.encoder.cnn, PixelCNN) and model.encoder.cnn.side == 8
+    val = data.windows("val")
+    feats = data.window_features("pixels@8", "val")
+    truth = val["window_truth"][:, 0]
+    log_q = np.asarray(jax.vmap(model.encoder)(jnp.asarray(feats)))  # (N, K) log q(c | f)
+    from inverse_games.inference._train_multimodal import latent_targets
+
+    mode, _ = latent_targets(model.base, val["window_truth"])
+    right = np.exp(np.take_along_axis(log_q, mode[:, None], 1))[:, 0]
+    assert right.mean() > 0.95, right.mean()
+    key = jax.random.PRNGKey(3)
+    frame_only = np.asarray(model.sample_posterior(None, 400, key=key, features=feats[0]))
+    assert ((frame_only[:, 0] > 0) == (truth[0] > 0)).mean() > 0.9
+    # Loaded again, the same network: the same log q bit for bit.
+    again = load_run(run_folder).model
+    np.testing.assert_array_equal(np.asarray(jax.vmap(again.encoder)(jnp.asarray(feats))), log_q)
+    # A CNN needs an image: six look features are none.
+    looks = load_dataset(_with_looks(toy_dataset, tmp_path / "looks"))
+    other = Path(shutil.copytree(episodes_run, tmp_path / "run2"))
+    with pytest.raises(ValueError, match="not a square RGB image"):
+        train_multimodal(looks, other, backbone="look", config=config, progress=False)
+    with pytest.raises(ValueError, match="product fusion only"):
+        FusionConfig(fusion="joint", expert="cnn")

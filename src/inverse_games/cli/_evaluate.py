@@ -76,6 +76,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "distance of this study's own trials: the paper's rule exactly, for a large "
         "study), or a distance",
     )
+    parser.add_argument(
+        "--tracking",
+        action="store_true",
+        help="the vehicles track their plans through PID controllers on a lagging, "
+        "saturating bicycle (observations with tracking error, as in the paper's CARLA "
+        "study; [study] tracking = true)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -125,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         chunk=args.chunk,
         steps=args.steps,
         planners=planners,
+        tracking=True if args.tracking else None,
     )
     if args.threshold is not None:
         config = dataclasses.replace(config, **_threshold(args.threshold))

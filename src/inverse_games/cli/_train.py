@@ -33,8 +33,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="visual features with --modalities image,...: efficientnet-lite0@96+cropN "
         "(default: the square around the opponent, N = a quarter of the frame's size, "
-        "resized to 96 px), efficientnet-lite0 (the whole frame, pooled) or "
-        "efficientnet-lite0@224 (the whole frame resized to 224 px first)",
+        "resized to 96 px), efficientnet-lite0 (the whole frame, pooled), "
+        "efficientnet-lite0@224 (the whole frame resized to 224 px first) or pixels@N+cropN "
+        "(the square's raw pixels, for --expert cnn; its default there)",
+    )
+    parser.add_argument(
+        "--expert",
+        choices=("mlp", "cnn"),
+        default=None,
+        help="the frame's network with --modalities image,... and the product fusion: "
+        "'mlp' (default) on the backbone's features, or 'cnn', a small CNN trained end to "
+        "end on the raw pixels of the opponent's square",
     )
     parser.add_argument(
         "--fusion",
@@ -94,18 +103,25 @@ def _image_stage(args, out: Path) -> None:
         )
     from ..perception import backbone
 
+    expert = args.expert or "mlp"
     if args.backbone is None:  # the opponent's square: 24 pixels of a 96-pixel frame
-        size = int(data.manifest["frames"]["size"])
-        args.backbone = f"efficientnet-lite0@96+crop{2 * max(4, round(size / 8))}"
+        crop = 2 * max(4, round(int(data.manifest["frames"]["size"]) / 8))
+        head = f"pixels@{crop}" if expert == "cnn" else "efficientnet-lite0@96"
+        args.backbone = f"{head}+crop{crop}"
+    if expert == "cnn" and not args.backbone.startswith("pixels@"):
+        raise ValueError(
+            f"--expert cnn is trained on raw pixels: --backbone pixels@N+cropN, got "
+            f"{args.backbone!r}"
+        )
     try:
         network = backbone(args.backbone)
+        config = FusionConfig(fusion=args.fusion, expert=expert)
     except ValueError as err:
-        raise ValueError(f"--backbone: {err}") from None
+        raise ValueError(f"--backbone/--expert: {err}") from None
     key = add_features(args.data, network, progress=not args.quiet)
     entry = train_multimodal(
-        load_dataset(args.data), out, backbone=key, config=FusionConfig(fusion=args.fusion),
-        progress=not args.quiet,
-    )  # fmt: skip
+        load_dataset(args.data), out, backbone=key, config=config, progress=not args.quiet
+    )
     print(
         f"{out}: image path ({args.fusion}) fitted on {entry['train_windows']} windows with "
         f"{key} features, {entry['wall_s'] / 60:.1f} min"
@@ -116,8 +132,10 @@ def run(args: argparse.Namespace) -> int:
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
     modalities = _modalities(args.modalities)
-    if "image" not in modalities and (args.backbone or args.fusion):
-        raise ValueError("--backbone and --fusion are settings of --modalities image,trajectory")
+    if "image" not in modalities and (args.backbone or args.fusion or args.expert):
+        raise ValueError(
+            "--backbone, --fusion and --expert are settings of --modalities image,trajectory"
+        )
     args.fusion = args.fusion or "product"
     out = Path(args.out)
     if out.exists() and not out.is_dir():

@@ -70,6 +70,10 @@ class StudyConfig(eqx.Module):
             moves with them).
         mle_steps: gradient steps per simulation step of R-MLE and BP-MLE (10).
         steps: simulation steps per trial (0: the scenario's `episode_steps`, 76).
+        tracking: every vehicle tracks its plan through PID controllers on a lagging,
+            saturating bicycle (`simulation.PIDTracking()`, as the paper's CARLA
+            study), so the observations carry tracking error; False (default) applies
+            the plans' controls as they are.
     """
 
     trials: int = 1500
@@ -91,6 +95,7 @@ class StudyConfig(eqx.Module):
     trial_ids: tuple[int, ...] = ()
     collision_threshold: float = 0.0
     threshold: str = "reference"
+    tracking: bool = False
 
     def __check_init__(self):
         for name in ("trials", "chunk", "samples", "hypotheses", "mle_steps", "exact_grid"):
@@ -137,6 +142,8 @@ class StudyConfig(eqx.Module):
             raise ConfigError(
                 f"[study] threshold: 'reference' or 'from-gt', got {self.threshold!r}"
             )
+        if not isinstance(self.tracking, bool):
+            raise ConfigError(f"[study] tracking: must be true or false, got {self.tracking!r}")
         ids = self.trial_ids
         if ids:
             if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):

@@ -40,7 +40,7 @@ from .._progress import progress_bar
 from ..data import episode_keys, same_scenario, scenario_config
 from ..inference import TrainedRun
 from ..scenarios import AbstractScenario
-from ..simulation import simulate
+from ..simulation import PIDTracking, simulate
 from ._config import StudyConfig
 from ._csv import read_trials_csv, write_trials_csv
 from ._metrics import adapter_for, trial_metrics
@@ -111,6 +111,7 @@ def run_chunk(
             key=keys[0],
             planner_keys=keys,
             progress=_step_done,  # the study's bar (run_tasks' on_progress), if any
+            tracking=PIDTracking() if config.tracking else None,
         )
         batch = jax.tree_util.tree_map(lambda a, n=stop - start: a[:n], batch)
         metrics[name] = trial_metrics(scenario, batch, groups=groups)

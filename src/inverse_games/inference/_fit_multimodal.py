@@ -57,6 +57,7 @@ def fit_multimodal(
     learning_rate: float = 1e-3,
     validation: tuple | None = None,
     check_every: int = 250,
+    progress: bool = False,
 ) -> tuple[MultiModalVAE, Float[np.ndarray, " steps"], list[float]]:
     """The image path fitted to the examples: for `"product"`, the expert's
     cross-entropy `-log q(c | f)` (the windows and latents are not used); for `"joint"`,
@@ -77,7 +78,8 @@ def fit_multimodal(
     recognise an episode from its frame noise and recall its goal; on new episodes that
     is a confident wrong posterior. Returns the model, the losses `-mean log q` per
     step, and the validation losses as `(step, loss)` pairs (empty without
-    `validation`); a non-finite validation loss raises `FloatingPointError`."""
+    `validation`); a non-finite validation loss raises `FloatingPointError`. `progress`:
+    a progress bar with the last held-out loss."""
     y = np.asarray(observations)
     f, c, z = np.asarray(features), np.asarray(components), np.asarray(latents)
     n = len(y)
@@ -126,9 +128,13 @@ def fit_multimodal(
         val_losses.append((step, v))
         return (v, encoder, step) if v < best[0] else best
 
-    for step in range(int(steps)):
+    from tqdm.auto import tqdm
+
+    bar = tqdm(range(int(steps)), desc="image path", unit="step", disable=not progress)
+    for step in bar:
         if validation is not None and step % check_every == 0:
             best = check(step)
+            bar.set_postfix(held_out=f"{val_losses[-1][1]:.3f}", refresh=False)
         idx = rng.choice(n, size, replace=False)
         has_y, has_f = subset_flags(size, rng, dtype)
         has_y, has_f = _without_windows(windowless[idx], has_y, has_f)

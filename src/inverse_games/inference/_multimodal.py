@@ -42,9 +42,11 @@ from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._feature_decoder import FeatureDecoder
 from ._model import MLP, StructuredVAE
+from ._pixel_cnn import PixelCNN
 
 MODALITIES = ("trajectory", "image")
 FUSIONS = ("product", "joint")
+EXPERTS = ("mlp", "cnn")
 # Per training example: both modalities, the trajectory only, the frame only.
 SUBSETS = ((True, True), (True, False), (False, True))
 
@@ -78,15 +80,21 @@ class FusedEncoder(eqx.Module):
 
 class CueExpert(eqx.Module):
     """The frame's expert of the `"product"` fusion: `log q(c | f)` `(K,)` from raw
-    features `f` `(F,)` (a ReLU MLP on z-normalised features, then a log-softmax)."""
+    features `f` `(F,)` (a ReLU MLP on z-normalised features, then a log-softmax). With a
+    `cnn` (`PixelCNN`, features that are raw pixels) the MLP reads the CNN's output, and
+    both are trained together (end to end from the pixels)."""
 
     classifier: MLP
     feature_mean: Float[Array, " F"]
     feature_std: Float[Array, " F"]
     log_label_prior: Float[Array, " K"]
+    cnn: PixelCNN | None = None
 
     def __call__(self, f: Float[Array, " F"]) -> Float[Array, " K"]:
-        return jax.nn.log_softmax(self.classifier((f - self.feature_mean) / self.feature_std))
+        x = (f - self.feature_mean) / self.feature_std
+        if self.cnn is not None:
+            x = self.cnn(x)
+        return jax.nn.log_softmax(self.classifier(x))
 
     def likelihood_ratio(self, f: Float[Array, " F"]) -> Float[Array, " K"]:
         """`log q(c | f) - log pi(c)`, with `pi` the frequencies of the components in the
@@ -119,6 +127,7 @@ class MultiModalVAE(eqx.Module):
         backbone: str = "unknown",
         frames: dict | None = None,
         decoder_widths: tuple[int, ...] | None = None,
+        expert: str = "mlp",
         key: PRNGKeyArray,
     ):
         """`base`: the trajectory model (its prior, decoder and, for `"product"`, its
@@ -129,9 +138,16 @@ class MultiModalVAE(eqx.Module):
         of the frames it saw (a dataset manifest's `"frames"` entry without its files:
         size, nuisance, cue), both for the planners' camera (`frame_settings`);
         `decoder_widths` the hidden widths of the image decoder `p(f | c, z)`
-        (`FeatureDecoder`; `None`: no image decoder)."""
+        (`FeatureDecoder`; `None`: no image decoder); `expert` the frame expert's network
+        (`"product"` only): `"mlp"` on the features, or `"cnn"`, a `PixelCNN` in front of
+        it, for features that are raw pixels (`perception.RawPixels`)."""
         if fusion not in FUSIONS:
             raise ValueError(f"MultiModalVAE: fusion must be one of {FUSIONS}, got {fusion!r}")
+        if expert not in EXPERTS or (expert == "cnn" and fusion != "product"):
+            raise ValueError(
+                f"MultiModalVAE: expert must be one of {EXPERTS} ('cnn' with the product "
+                f"fusion only), got {expert!r} with {fusion!r}"
+            )
         feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
         if feature_mean.ndim != 1 or feature_mean.shape != feature_std.shape:
             raise ValueError(
@@ -151,8 +167,14 @@ class MultiModalVAE(eqx.Module):
                 n_c, n_l, mean, std, widths=tuple(decoder_widths), key=jax.random.fold_in(key, 7)
             )
         if fusion == "product":
+            cnn, n_in = None, mean.shape[0]
+            if expert == "cnn":
+                from ..perception import image_side
+
+                cnn = PixelCNN(image_side(n_in), key=k_y)
+                n_in = cnn.out_dim
             self.encoder = CueExpert(
-                MLP(mean.shape[0], n_c, widths, key=k_f), mean, std, base.prior_log_weights
+                MLP(n_in, n_c, widths, key=k_f), mean, std, base.prior_log_weights, cnn=cnn
             )
             return
         out = n_c * 2 * n_l + (n_c if n_c > 1 else 0)
@@ -327,7 +349,7 @@ def multimodal_template(base, entry: dict) -> MultiModalVAE:
         fusion=config.get("fusion", "product"), widths=tuple(config["widths"]),
         tower=int(config["tower"]), backbone=str(entry["backbone"]),
         frames=entry.get("frames"), decoder_widths=_decoder_widths(entry),
-        key=jax.random.PRNGKey(0),
+        expert=config.get("expert", "mlp"), key=jax.random.PRNGKey(0),
     )  # fmt: skip
 
 

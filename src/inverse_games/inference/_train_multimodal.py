@@ -26,7 +26,7 @@ from ._checkpoint import RunError, read_run, write_leaves, write_run
 from ._data import dataset_fingerprint
 from ._feature_decoder import LOG_2PI, fit_feature_decoder
 from ._fit_multimodal import fit_multimodal
-from ._multimodal import FUSIONS, MultiModalVAE
+from ._multimodal import EXPERTS, FUSIONS, MultiModalVAE
 
 MULTIMODAL_FILE = "model-multimodal.eqx"
 
@@ -40,7 +40,9 @@ class FusionConfig(eqx.Module):
     opponent has just appeared; without them the image path never sees those frames).
     `decoder_widths`: the hidden widths of the image decoder `p(f | c, z)`
     (`FeatureDecoder`, fitted `decoder_steps` Adam steps on the same examples, with the
-    same held-out episodes); `None` fits none."""
+    same held-out episodes); `None` fits none. `expert`: the frame expert's network of
+    the product fusion, `"mlp"` on the features or `"cnn"` (`PixelCNN`) trained end to
+    end on raw pixels (a `RawPixels` backbone, such as `pixels@24+crop24`)."""
 
     fusion: str = eqx.field(default="product", static=True)
     widths: tuple[int, ...] = eqx.field(default=(512,), static=True)
@@ -53,10 +55,16 @@ class FusionConfig(eqx.Module):
     early_frames: bool = eqx.field(default=True, static=True)
     decoder_widths: tuple[int, ...] | None = eqx.field(default=(256,), static=True)
     decoder_steps: int = eqx.field(default=3000, static=True)
+    expert: str = eqx.field(default="mlp", static=True)
 
     def __check_init__(self):
         if self.fusion not in FUSIONS:
             raise ValueError(f"FusionConfig: fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.expert not in EXPERTS or (self.expert == "cnn" and self.fusion != "product"):
+            raise ValueError(
+                f"FusionConfig: expert must be one of {EXPERTS} ('cnn' with the product "
+                f"fusion only), got {self.expert!r} with fusion {self.fusion!r}"
+            )
         if not (self.widths and all(isinstance(w, int) and w >= 1 for w in self.widths)):
             raise ValueError(f"FusionConfig: widths must be positive integers, got {self.widths}")
         widths = self.decoder_widths
@@ -87,7 +95,7 @@ class FusionConfig(eqx.Module):
             "batch_size": self.batch_size, "learning_rate": self.learning_rate,
             "held_out": self.held_out, "seed": self.seed, "early_frames": self.early_frames,
             "decoder_widths": None if self.decoder_widths is None else list(self.decoder_widths),
-            "decoder_steps": self.decoder_steps,
+            "decoder_steps": self.decoder_steps, "expert": self.expert,
         }  # fmt: skip
 
 
@@ -167,7 +175,8 @@ def train_multimodal(
     model = MultiModalVAE(
         base, f[~val].mean(0), f[~val].std(0) + 1e-3, fusion=config.fusion,
         widths=config.widths, tower=config.tower, backbone=backbone, frames=frames,
-        decoder_widths=config.decoder_widths, key=jax.random.fold_in(key, 0),
+        decoder_widths=config.decoder_widths, expert=config.expert,
+        key=jax.random.fold_in(key, 0),
     )  # fmt: skip
     if progress:
         from tqdm.auto import tqdm
@@ -180,7 +189,7 @@ def train_multimodal(
     model, losses, val_losses = fit_multimodal(
         model, y[~val], f[~val], c[~val], z[~val], key=jax.random.fold_in(key, 1),
         steps=config.steps, batch_size=config.batch_size, learning_rate=config.learning_rate,
-        validation=(y[val], f[val], c[val], z[val]),
+        validation=(y[val], f[val], c[val], z[val]), progress=progress,
     )  # fmt: skip
     decoder = None
     if model.image_decoder is not None:  # the image decoder, on every example with a frame

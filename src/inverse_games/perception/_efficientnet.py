@@ -21,6 +21,7 @@ from jaxtyping import Array, Float, UInt8
 
 from ._backbone import AbstractBackbone
 from ._crop import ObjectCrop
+from ._pixels import RawPixels
 from ._torch_file import WeightsError, read_state_dict
 
 WEIGHTS_SHA256 = "579344248a93e23026e6b78f1f6faf0bc1d282386f6c881cdbaacd49cabf77db"
@@ -193,8 +194,9 @@ def efficientnet_lite0(path: str | None = None, *, resize: int | None = None) ->
 
 def backbone(name: str) -> AbstractBackbone:
     """A built-in backbone by its `name` (the key its features are cached under):
-    `efficientnet-lite0`, or `efficientnet-lite0@SIZE` (frames resized to SIZE first),
-    either followed by `+cropN` for object-centric features of the `N`-pixel square
+    `efficientnet-lite0`, or `efficientnet-lite0@SIZE` (frames resized to SIZE first), or
+    `pixels@SIZE` (the raw pixels at SIZE, `RawPixels`, for a network trained end to end),
+    each followed by `+cropN` for object-centric features of the `N`-pixel square
     around a vehicle (`ObjectCrop`; for example `efficientnet-lite0@96+crop24`)."""
     head, plus, crop = name.rpartition("+crop")
     if plus:
@@ -206,7 +208,9 @@ def backbone(name: str) -> AbstractBackbone:
     head, _, size = name.partition("@")
     if head == "efficientnet-lite0" and size.isdigit() and int(size) >= 16:
         return efficientnet_lite0(resize=int(size))
+    if head == "pixels" and size.isdigit():
+        return RawPixels(size=int(size))
     raise ValueError(
-        f"unknown backbone {name!r}: efficientnet-lite0 or efficientnet-lite0@SIZE (a "
-        "backbone of your own is an AbstractBackbone you build yourself)"
+        f"unknown backbone {name!r}: efficientnet-lite0, efficientnet-lite0@SIZE or "
+        "pixels@SIZE (a backbone of your own is an AbstractBackbone you build yourself)"
     )

@@ -11,6 +11,7 @@ from ._planner import (
     solve_plan,
 )
 from ._simulate import EpisodeBatch, simulate
+from ._tracking import PIDTracking
 
 __all__ = [
     "STEP_SOLVER",
@@ -20,6 +21,7 @@ __all__ = [
     "GameCarry",
     "GroundTruth",
     "History",
+    "PIDTracking",
     "Plan",
     "simulate",
     "solve_plan",

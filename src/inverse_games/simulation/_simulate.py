@@ -34,6 +34,7 @@ from ..games import shift_warm_start, solve_games
 from ..scenarios import AbstractScenario
 from ..solver import DenseStructure, SemismoothNewton
 from ._planner import STEP_SOLVER, AbstractPlanner, Belief, History
+from ._tracking import PIDTracking
 
 
 class EpisodeBatch(eqx.Module):
@@ -57,6 +58,9 @@ class EpisodeBatch(eqx.Module):
         ego_iterations: `(E, S)` Newton iterations of the planner's solves (0 without).
         ego_plans: `(E, S, T, nu_0)` the ego's planned controls at each step, recorded
             with the plans (`record_plans`) and a planner.
+        tracking_error: with `tracking`, `(E, S)` the largest distance of a vehicle's
+            position after the step from where its control would have put it (scenario
+            length units); `None` without.
     """
 
     states: Float[Array, "E S1 nx"]
@@ -71,6 +75,7 @@ class EpisodeBatch(eqx.Module):
     ego_fallback: Int[Array, "E S"] | None = None
     ego_iterations: Int[Array, "E S"] | None = None
     ego_plans: Float[Array, "E S T nu"] | None = None
+    tracking_error: Float[Array, "E S"] | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -128,6 +133,7 @@ def simulate(
     rescue: bool = False,
     solver: SemismoothNewton | None = None,
     devices: Sequence[jax.Device] | None = None,
+    tracking: PIDTracking | None = None,
 ) -> EpisodeBatch:
     """Simulate `E` episodes of `scenario` in lockstep.
 
@@ -162,6 +168,10 @@ def simulate(
             first, never a restart's predicted collision).
         devices: every step's batch of solves is split over these devices
             (`solve_games`; default one device). The planner's own solves are its own.
+        tracking: the vehicles' low-level control (`PIDTracking`): every player's
+            control is tracked by PID controllers on a lagging, saturating bicycle
+            instead of applied as it is, so the observed states carry tracking error
+            (`EpisodeBatch.tracking_error`). `None` (default) applies the controls.
 
     Returns:
         `EpisodeBatch`.
@@ -215,6 +225,8 @@ def simulate(
             )
         carry = planner.init(scenario, x, params, key=planner_keys)
         ego_fallback = fallback
+    memory = None if tracking is None else tracking.init(game, n_ep, x.dtype)
+    tracking_errors = []
     states, controls, fails, ego_fails, iters, plans, rescued = [x], [], [], [], [], [], []
     beliefs, ego_codes, ego_iters, ego_plans = [], [], [], []
     sol = first
@@ -250,7 +262,12 @@ def simulate(
                 ego_plans.append(plan.controls)
         else:
             ego_fails.append(jnp.zeros((n_ep,), bool))
-        x = _step(game, x, u)
+        if tracking is None:
+            x = _step(game, x, u)
+        else:
+            nominal = _step(game, x, u)
+            x, memory = tracking.step(game, x, u, memory)
+            tracking_errors.append(_position_gap(game, x, nominal))
         history = history.at[:, t + 1].set(x)
         states.append(x)
         controls.append(u)
@@ -273,6 +290,7 @@ def simulate(
         ego_fallback=_stack(ego_codes),
         ego_iterations=_stack(ego_iters),
         ego_plans=_stack(ego_plans),
+        tracking_error=jnp.stack(tracking_errors, axis=1) if tracking_errors else None,
     )
 
 
@@ -354,3 +372,15 @@ def _ego_step(plan, fallback, x, scenario, nu):
 @eqx.filter_jit
 def _step(game, x, u):
     return jax.vmap(game.step)(x, u)
+
+
+@eqx.filter_jit
+def _position_gap(game, x, nominal):
+    """`(E,)` the largest distance between a player's position in `x` and `nominal`."""
+    gaps = [
+        jnp.linalg.norm(a[:, :2] - b[:, :2], axis=-1)
+        for a, b in zip(
+            jax.vmap(game.split_state)(x), jax.vmap(game.split_state)(nominal), strict=True
+        )
+    ]
+    return jnp.max(jnp.stack(gaps), axis=0)
