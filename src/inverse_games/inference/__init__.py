@@ -37,6 +37,7 @@ from ._metrics import (
 )
 from ._model import MLP, StructuredVAE, gaussian_kl, moment_matched_prior
 from ._multimodal import CueExpert, FusedEncoder, MultiModalVAE
+from ._pixel_cnn import PixelCNN
 from ._reference import (
     GridPosterior,
     ReferenceCacheError,
@@ -59,6 +60,7 @@ __all__ = [
     "FusedEncoder",
     "FusionConfig",
     "MultiModalVAE",
+    "PixelCNN",
     "fit_feature_decoder",
     "fit_multimodal",
     "train_multimodal",

@@ -16,6 +16,7 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
+import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 
@@ -35,3 +36,12 @@ class AbstractBackbone(eqx.Module):
     @abc.abstractmethod
     def __call__(self, frame: Array) -> Float[Array, " dim"]:
         """Features `(dim,)` of one frame `(H, W, 3)`."""
+
+
+def float_frame(frame, owner: str) -> Float[Array, "H W 3"]:
+    """A frame `(H, W, 3)` as float32 in [0, 1]: uint8 divided by 255, floats as they are;
+    another shape is refused naming `owner`."""
+    x = jnp.asarray(frame)
+    if x.ndim != 3 or x.shape[-1] != 3:
+        raise ValueError(f"{owner}: a frame has shape (H, W, 3), got {x.shape}")
+    return x.astype(jnp.float32) / 255.0 if x.dtype == jnp.uint8 else x.astype(jnp.float32)

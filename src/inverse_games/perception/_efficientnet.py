@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, UInt8
 
-from ._backbone import AbstractBackbone
+from ._backbone import AbstractBackbone, float_frame
 from ._crop import ObjectCrop
 from ._pixels import RawPixels
 from ._torch_file import WeightsError, read_state_dict
@@ -139,10 +139,7 @@ class EfficientNetLite0(AbstractBackbone):
     def __call__(
         self, frame: UInt8[Array, "H W 3"] | Float[Array, "H W 3"]
     ) -> Float[Array, " 1280"]:
-        x = jnp.asarray(frame)
-        if x.ndim != 3 or x.shape[-1] != 3:
-            raise ValueError(f"EfficientNetLite0: a frame has shape (H, W, 3), got {x.shape}")
-        x = x.astype(jnp.float32) / 255.0 if x.dtype == jnp.uint8 else x.astype(jnp.float32)
+        x = float_frame(frame, "EfficientNetLite0")
         if self.resize is not None:
             x = jax.image.resize(x, (self.resize, self.resize, 3), "bilinear")
         # In the weights' precision (float32) whatever JAX's default float is.

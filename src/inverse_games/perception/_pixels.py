@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 from jaxtyping import Array, Float, UInt8
 
-from ._backbone import AbstractBackbone
+from ._backbone import AbstractBackbone, float_frame
 
 
 class RawPixels(AbstractBackbone):
@@ -42,10 +41,7 @@ class RawPixels(AbstractBackbone):
     def __call__(
         self, frame: UInt8[Array, "H W 3"] | Float[Array, "H W 3"]
     ) -> Float[Array, " dim"]:
-        x = jnp.asarray(frame)
-        if x.ndim != 3 or x.shape[-1] != 3:
-            raise ValueError(f"RawPixels: a frame has shape (H, W, 3), got {x.shape}")
-        x = x.astype(jnp.float32) / 255.0 if x.dtype == jnp.uint8 else x.astype(jnp.float32)
+        x = float_frame(frame, "RawPixels")
         if x.shape[:2] != (self.size, self.size):
             x = jax.image.resize(x, (self.size, self.size, 3), "bilinear")
         return x.reshape(-1)

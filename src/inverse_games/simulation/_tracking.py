@@ -113,8 +113,9 @@ def _track(tracking: PIDTracking, player, x, u, memory):
     u_lo, u_hi = jnp.asarray(u_lo, x.dtype), jnp.asarray(u_hi, x.dtype)
     kp, ki = tracking.speed_gains
 
-    def lag(tau):  # the share of the gap an actuator closes in one substep
-        return 1.0 if tau == 0 else 1.0 - jnp.exp(-h / tau)
+    def lag(tau):  # the share of the gap an actuator closes in one substep (1: at once)
+        tau = jnp.asarray(tau, x.dtype)
+        return jnp.where(tau > 0, -jnp.expm1(-h / jnp.where(tau > 0, tau, 1.0)), 1.0)
 
     def substep(carry, k):
         state, act, integral = carry
