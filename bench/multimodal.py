@@ -98,6 +98,7 @@ def build(variant: str, episodes: int, workers: int, network: str) -> Path:
     for name in ("decoder_widths", "decoder_steps"):
         wanted.pop(name), stored.pop(name, None)
     stored.setdefault("expert", "mlp")  # runs fitted before the CNN expert existed
+    stored.setdefault("patience", None)  # ... and before early stopping had a patience
     if entry.get("backbone") != network or stored != wanted:
         train_multimodal(load_dataset(data), run, backbone=network)
     return run

@@ -229,3 +229,5 @@ def test_a_cnn_learns_the_look_from_raw_pixels(episodes_run, toy_dataset, tmp_pa
         train_multimodal(looks, other, backbone="look", config=config, progress=False)
     with pytest.raises(ValueError, match="product fusion only"):
         FusionConfig(fusion="joint", expert="cnn")
+    with pytest.raises(ValueError, match="patience must be an integer >= 1 or None"):
+        FusionConfig(patience=0)

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
+from ._early_stop import EarlyStopping
 from ._model import MLP
 from ._refit import _optimizer
 
@@ -155,11 +156,13 @@ def fit_feature_decoder(
     learning_rate: float = 1e-3,
     validation: tuple | None = None,
     check_every: int = 250,
+    patience: int | None = None,
 ) -> tuple[FeatureDecoder, Float[np.ndarray, " steps"], list[tuple[int, float]]]:
     """Maximum likelihood of the examples' features `(N, F)` given their components
     `(N,)` and latents `(N, L)`; Adam with a cosine decay to 5%. `validation`:
     `(features, components, latents)` of held-out examples, whose loss is measured every
-    `check_every` steps; the decoder of the lowest is returned (early stopping). Returns
+    `check_every` steps; the decoder of the lowest is returned (early stopping), and with
+    a `patience` the fit stops that many steps after the lowest (`EarlyStopping`). Returns
     the decoder, the losses per step and the `(step, loss)` validation pairs, each the
     mean negative log-likelihood per feature of the normalised features (`_nll`)."""
     f, c, z = np.asarray(features), np.asarray(components), np.asarray(latents)
@@ -179,22 +182,17 @@ def fit_feature_decoder(
     opt_state = optimizer.init(eqx.filter(decoder, eqx.is_array))
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
     size = min(batch_size, n)
-    losses, val_losses, best = [], [], (np.inf, decoder)
+    losses = []
     if validation is not None:
         val = tuple(jnp.asarray(a) for a in validation)
         if not len(val[0]):
             raise ValueError("fit_feature_decoder: the validation set is empty")
         val = (val[0].astype(dtype), val[1], val[2].astype(dtype))
+        stopping = EarlyStopping("fit_feature_decoder", lambda d: _nll(d, *val), patience)
     for step in range(int(steps) + 1):
         if validation is not None and (step % check_every == 0 or step == steps):
-            v = float(_nll(decoder, *val))
-            if not np.isfinite(v):
-                raise FloatingPointError(
-                    f"fit_feature_decoder: the held-out loss is {v} at step {step} (the fit "
-                    "diverged; lower the learning rate)"
-                )
-            val_losses.append((step, v))
-            best = (v, decoder) if v < best[0] else best
+            if stopping.check(step, decoder):
+                break
         if step == steps:
             break
         idx = rng.choice(n, size, replace=False)
@@ -203,6 +201,6 @@ def fit_feature_decoder(
             jnp.asarray(z[idx], dtype), optimizer,
         )  # fmt: skip
         losses.append(loss)
-    if validation is not None:
-        decoder = best[1]
-    return decoder, np.asarray(jnp.stack(losses)), val_losses
+    if validation is None:
+        return decoder, np.asarray(jnp.stack(losses)), []
+    return stopping.best_model, np.asarray(jnp.stack(losses)), stopping.history

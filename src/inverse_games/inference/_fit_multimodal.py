@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
+from ._early_stop import EarlyStopping
 from ._multimodal import SUBSETS, CueExpert, MultiModalVAE
 from ._refit import _optimizer
 
@@ -57,6 +58,7 @@ def fit_multimodal(
     learning_rate: float = 1e-3,
     validation: tuple | None = None,
     check_every: int = 250,
+    patience: int | None = None,
     progress: bool = False,
 ) -> tuple[MultiModalVAE, Float[np.ndarray, " steps"], list[float]]:
     """The image path fitted to the examples: for `"product"`, the expert's
@@ -78,8 +80,9 @@ def fit_multimodal(
     recognise an episode from its frame noise and recall its goal; on new episodes that
     is a confident wrong posterior. Returns the model, the losses `-mean log q` per
     step, and the validation losses as `(step, loss)` pairs (empty without
-    `validation`); a non-finite validation loss raises `FloatingPointError`. `progress`:
-    a progress bar with the last held-out loss."""
+    `validation`); a non-finite validation loss raises `FloatingPointError`. `patience`:
+    the fit stops that many steps after the lowest validation loss (`EarlyStopping`;
+    `None`: all `steps`). `progress`: a progress bar with the last held-out loss."""
     y = np.asarray(observations)
     f, c, z = np.asarray(features), np.asarray(components), np.asarray(latents)
     n = len(y)
@@ -113,28 +116,21 @@ def fit_multimodal(
     opt_state = optimizer.init(eqx.filter(encoder, eqx.is_array))
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
     size = min(batch_size, n)
-    losses, val_losses = [], []
-    best = (np.inf, encoder, 0)
+    losses = []
     if validation is not None:
         val = _validation_batch(model, validation, dtype)
-
-    def check(step):
-        v = float(_loss(encoder, model, *val))
-        if not np.isfinite(v):
-            raise FloatingPointError(
-                f"fit_multimodal: the held-out loss is {v} at step {step} (the fit diverged; "
-                "lower the learning rate)"
-            )
-        val_losses.append((step, v))
-        return (v, encoder, step) if v < best[0] else best
+        stopping = EarlyStopping("fit_multimodal", lambda e: _loss(e, model, *val), patience)
 
     from tqdm.auto import tqdm
 
     bar = tqdm(range(int(steps)), desc="image path", unit="step", disable=not progress)
+    stopped = False
     for step in bar:
         if validation is not None and step % check_every == 0:
-            best = check(step)
-            bar.set_postfix(held_out=f"{val_losses[-1][1]:.3f}", refresh=False)
+            stopped = stopping.check(step, encoder)
+            bar.set_postfix(held_out=f"{stopping.history[-1][1]:.3f}", refresh=False)
+            if stopped:
+                break
         idx = rng.choice(n, size, replace=False)
         has_y, has_f = subset_flags(size, rng, dtype)
         has_y, has_f = _without_windows(windowless[idx], has_y, has_f)
@@ -144,9 +140,11 @@ def fit_multimodal(
             jnp.asarray(z[idx], dtype), optimizer,
         )  # fmt: skip
         losses.append(loss)
+    val_losses = []
     if validation is not None:
-        best = check(int(steps))
-        encoder = best[1]
+        if not stopped:
+            stopping.check(int(steps), encoder)
+        encoder, val_losses = stopping.best_model, stopping.history
     fitted = eqx.tree_at(lambda m: m.encoder, model, encoder)
     return fitted, np.asarray(jnp.stack(losses)), val_losses
 

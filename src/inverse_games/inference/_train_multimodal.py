@@ -42,7 +42,9 @@ class FusionConfig(eqx.Module):
     (`FeatureDecoder`, fitted `decoder_steps` Adam steps on the same examples, with the
     same held-out episodes); `None` fits none. `expert`: the frame expert's network of
     the product fusion, `"mlp"` on the features or `"cnn"` (`PixelCNN`) trained end to
-    end on raw pixels (a `RawPixels` backbone, such as `pixels@24+crop24`)."""
+    end on raw pixels (a `RawPixels` backbone, such as `pixels@24+crop24`). `patience`:
+    both fits stop that many steps after their lowest held-out loss (`None`: all steps;
+    the network of the lowest is kept either way)."""
 
     fusion: str = eqx.field(default="product", static=True)
     widths: tuple[int, ...] = eqx.field(default=(512,), static=True)
@@ -56,6 +58,7 @@ class FusionConfig(eqx.Module):
     decoder_widths: tuple[int, ...] | None = eqx.field(default=(256,), static=True)
     decoder_steps: int = eqx.field(default=3000, static=True)
     expert: str = eqx.field(default="mlp", static=True)
+    patience: int | None = eqx.field(default=None, static=True)
 
     def __check_init__(self):
         if self.fusion not in FUSIONS:
@@ -77,6 +80,9 @@ class FusionConfig(eqx.Module):
                 f"FusionConfig: decoder_widths must be a tuple of positive integers or None, "
                 f"got {widths!r}"
             )
+        p = self.patience
+        if p is not None and not (isinstance(p, int) and not isinstance(p, bool) and p >= 1):
+            raise ValueError(f"FusionConfig: patience must be an integer >= 1 or None, got {p!r}")
         for name in ("tower", "steps", "batch_size", "decoder_steps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
@@ -96,6 +102,7 @@ class FusionConfig(eqx.Module):
             "held_out": self.held_out, "seed": self.seed, "early_frames": self.early_frames,
             "decoder_widths": None if self.decoder_widths is None else list(self.decoder_widths),
             "decoder_steps": self.decoder_steps, "expert": self.expert,
+            "patience": self.patience,
         }  # fmt: skip
 
 
@@ -189,7 +196,8 @@ def train_multimodal(
     model, losses, val_losses = fit_multimodal(
         model, y[~val], f[~val], c[~val], z[~val], key=jax.random.fold_in(key, 1),
         steps=config.steps, batch_size=config.batch_size, learning_rate=config.learning_rate,
-        validation=(y[val], f[val], c[val], z[val]), progress=progress,
+        validation=(y[val], f[val], c[val], z[val]), patience=config.patience,
+        progress=progress,
     )  # fmt: skip
     decoder = None
     if model.image_decoder is not None:  # the image decoder, on every example with a frame
@@ -197,6 +205,7 @@ def train_multimodal(
             model.image_decoder, f[~val], c[~val], z[~val], key=jax.random.fold_in(key, 2),
             steps=config.decoder_steps, batch_size=config.batch_size,
             learning_rate=config.learning_rate, validation=(f[val], c[val], z[val]),
+            patience=config.patience,
         )  # fmt: skip
         model = eqx.tree_at(lambda m: m.image_decoder, model, fitted)
         decoder = {
