@@ -75,7 +75,7 @@ HERE = Path(__file__).resolve().parent
 BACKBONE = "efficientnet-lite0@96+crop24"  # object-centric: the square around the opponent
 GLOBAL = "efficientnet-lite0"  # the first design: the whole frame, pooled
 PIXELS = "pixels@24+crop24"  # the end-to-end alternative: the square's raw pixels
-CNN_FUSION = FusionConfig(expert="cnn", decoder_widths=None)
+CNN_FUSION = FusionConfig(expert="cnn", decoder_widths=None, patience=1000)  # same net, 6x sooner
 
 
 def build(variant: str, episodes: int, workers: int, network: str) -> Path:
