@@ -21,7 +21,8 @@ left), on this machine:
    (prior, frame only) and at step 15 (window, window + frame);
 5. `mm_bpine_step_ms`: one B-PinE+camera planning step for one episode, perception
    included (median over the steps 16..75 of a replayed episode), and
-   `perception_ms` (render + features of one frame).
+   `perception_ms` (render + features of one frame); `frames_per_s` and
+   `feature_ms_per_frame` are copied from bench/perception.py's results.
 
 Writes bench/results/multimodal.json after each variant (a run of some variants keeps
 the others' figures; `by_backbone` keeps each backbone's, and each study names the
@@ -374,6 +375,18 @@ def step_ms(run_folder: Path) -> dict:
             "perception_ms": 1e3 * (time.perf_counter() - tic) / 20}  # fmt: skip
 
 
+def perception_figures() -> dict:
+    """`frames_per_s` (rendering) and `feature_ms_per_frame` (the backbone), as
+    bench/perception.py measured them (bench/results/perception.json; `{}` before it has
+    run), so that this file holds every figure of the camera's cost."""
+    path = HERE / "results" / "perception.json"
+    if not path.is_file():
+        return {}
+    measured = json.loads(path.read_text())
+    out = {k: measured[k] for k in ("frames_per_s", "feature_ms_per_frame") if k in measured}
+    return {**out, "perception_source": "bench/perception.py (bench/results/perception.json)"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--episodes", type=int, default=300)
@@ -410,6 +423,7 @@ def main() -> None:
         for per in results.get("studies", {}).values():
             per.setdefault("backbone", GLOBAL)
     results.update({"machine": machine(), "episodes": args.episodes, "trials": args.trials})
+    results.update(perception_figures())
     if args.part in ("cnn", "tracking"):  # the top-level figures stay the studies'
         for variant in args.variants.split(","):
             if args.part == "cnn":
