@@ -241,18 +241,7 @@ def study(run_folder: Path, variant: str, trials: int, workers: int, network: st
     tag = "" if network == GLOBAL else f"-{network}"
     out = HERE / "data" / f"mm-{variant}-study-{trials}{tag}"
     config = StudyConfig(trials=trials, planners=("GT", "B-PinE", "B-PinE+camera"))
-    summary = run_study(run, out, config, workers=workers)
-    keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "relative_cost_median",
-            "steering_median", "paired")  # fmt: skip
-    return {
-        group: {
-            {"B-PinE": "trajectory", "B-PinE+camera": "image_trajectory", "GT": "GT"}[p]: {
-                k: v for k, v in s.items() if k in keep
-            }
-            for p, s in per.items()
-        }
-        for group, per in summary.items()
-    }
+    return _study_figures(run_study(run, out, config, workers=workers))
 
 
 def s1_study(run_folder: Path, variant: str, target: int, workers: int) -> dict:
@@ -264,13 +253,10 @@ def s1_study(run_folder: Path, variant: str, target: int, workers: int) -> dict:
     out = HERE / "data" / f"mm-{variant}-s1-{target}"
     config = StudyConfig(planners=("B-PinE", "B-PinE+camera"))  # GT always runs
     summary = run_group_study(load_run(run_folder), out, config, target=target, workers=workers)
-    names = {"B-PinE": "trajectory", "B-PinE+camera": "image_trajectory", "GT": "GT"}
     keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "paired")
     group = json.loads((out / "group.json").read_text())
     return {
-        "S1": {
-            names[p]: {k: v for k, v in s.items() if k in keep} for p, s in summary["S1"].items()
-        },
+        "S1": _study_figures({"S1": summary["S1"]}, keep)["S1"],
         "screened": group["screened"],
         "threshold": group["threshold"],
     }
@@ -308,7 +294,7 @@ def cnn_figures(variant: str, episodes: int, workers: int) -> dict:
     }
 
 
-def tracking_figures(variant: str, trials: int, workers: int) -> dict:
+def tracking_figures(variant: str, episodes: int, trials: int, workers: int) -> dict:
     """`--part tracking`: the study of `study` on the first `trials` trials with the
     vehicles tracking their plans through PID controllers (`StudyConfig(tracking=True)`),
     beside the same trials of the 500-trial study without tracking (its rows, re-
@@ -316,7 +302,7 @@ def tracking_figures(variant: str, trials: int, workers: int) -> dict:
     from inverse_games.evaluation import read_trials_csv, summarise
     from inverse_games.simulation import PIDTracking
 
-    run_folder = build(variant, 300, workers, BACKBONE)
+    run_folder = build(variant, episodes, workers, BACKBONE)
     run = load_run(run_folder)
     out = HERE / "data" / f"mm-{variant}-study-{trials}-tracking"
     config = StudyConfig(trials=trials, planners=("GT", "B-PinE", "B-PinE+camera"), tracking=True)
@@ -341,9 +327,12 @@ def tracking_figures(variant: str, trials: int, workers: int) -> dict:
     }  # fmt: skip
 
 
-def _study_figures(summary: dict) -> dict:
-    keep = ("rate", "ci", "trials", "collisions", "min_distance_median", "relative_cost_median",
-            "steering_median", "paired")  # fmt: skip
+STUDY_KEYS = ("rate", "ci", "trials", "collisions", "min_distance_median",
+              "relative_cost_median", "steering_median", "paired")  # fmt: skip
+
+
+def _study_figures(summary: dict, keep: tuple[str, ...] = STUDY_KEYS) -> dict:
+    """`summary`'s figures `keep` per group, the planners under the issue's names."""
     names = {"B-PinE": "trajectory", "B-PinE+camera": "image_trajectory", "GT": "GT"}
     return {
         group: {names[p]: {k: v for k, v in st.items() if k in keep} for p, st in per.items()}
@@ -429,7 +418,9 @@ def main() -> None:
             if args.part == "cnn":
                 figures = cnn_figures(variant, args.episodes, args.workers)
             else:
-                figures = tracking_figures(variant, args.tracking_trials, args.workers)
+                figures = tracking_figures(
+                    variant, args.episodes, args.tracking_trials, args.workers
+                )
             print(variant, args.part, figures)
             place = {"cnn": "end_to_end_cnn", "tracking": "tracking"}[args.part]
             results.setdefault(place, {})[variant] = figures

@@ -34,7 +34,7 @@ def _inputs(n=16, seed=0):
 def test_without_lags_or_limits_a_vehicle_executes_its_control():
     ideal = PIDTracking(accel_time=0.0, steer_time=0.0, steer_rate=math.inf, substeps=1)
     x, u = _inputs()
-    got, memory = ideal.step(GAME, x, u, ideal.init(GAME, len(x), x.dtype))
+    got, memory, _ = ideal.step(GAME, x, u, ideal.init(GAME, len(x), x.dtype))
     want = jax.vmap(GAME.step)(x, u)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-12)
     np.testing.assert_allclose(np.asarray(memory[..., :2]), np.asarray(u).reshape(-1, 2, 2))
@@ -50,7 +50,7 @@ def _speed_error(tracking, steps=6):
     errors = []
     for _ in range(steps):
         want = jax.vmap(GAME.step)(x, u)
-        x, memory = tracking.step(GAME, x, u, memory)
+        x, memory, _ = tracking.step(GAME, x, u, memory)
         errors.append(float(jnp.mean(jnp.abs(x[:, [2, 6]] - want[:, [2, 6]]))))
     return np.array(errors)
 
@@ -70,7 +70,7 @@ def test_the_vehicle_stays_within_its_limits():
     x, u = _inputs(32, seed=2)
     memory = tracking.init(GAME, len(x), x.dtype)
     for _ in range(5):
-        x, memory = tracking.step(GAME, x, 3 * u, memory)  # commands past the bounds
+        x, memory, _ = tracking.step(GAME, x, 3 * u, memory)  # commands past the bounds
     speeds, actuators = np.asarray(x[:, [2, 6]]), np.asarray(memory[..., :2])
     assert np.all(np.abs(speeds) <= SCENARIO.max_speed + 1e-12)
     assert np.all(np.abs(actuators[..., 0]) <= SCENARIO.max_acceleration + 1e-12)

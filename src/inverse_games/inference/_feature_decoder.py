@@ -35,7 +35,7 @@ from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._early_stop import EarlyStopping
 from ._model import MLP
-from ._refit import _optimizer
+from ._refit import _adam_step, _optimizer
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -137,13 +137,6 @@ def _nll(decoder, f, c, z):
     return -jnp.mean(ll) / decoder.feature_dim
 
 
-@eqx.filter_jit
-def _step(decoder, opt_state, f, c, z, optimizer):
-    loss, grads = eqx.filter_value_and_grad(_nll)(decoder, f, c, z)
-    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(decoder, eqx.is_array))
-    return eqx.apply_updates(decoder, updates), opt_state, loss
-
-
 def fit_feature_decoder(
     decoder: FeatureDecoder,
     features: Float[Array, "N F"],
@@ -196,9 +189,9 @@ def fit_feature_decoder(
         if step == steps:
             break
         idx = rng.choice(n, size, replace=False)
-        decoder, opt_state, loss = _step(
-            decoder, opt_state, jnp.asarray(f[idx], dtype), jnp.asarray(c[idx]),
-            jnp.asarray(z[idx], dtype), optimizer,
+        decoder, opt_state, loss = _adam_step(
+            _nll, decoder, opt_state, optimizer, jnp.asarray(f[idx], dtype),
+            jnp.asarray(c[idx]), jnp.asarray(z[idx], dtype),
         )  # fmt: skip
         losses.append(loss)
     if validation is None:

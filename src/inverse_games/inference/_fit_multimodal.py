@@ -11,14 +11,13 @@ import numpy as np
 from jaxtyping import Array, Float, Int, PRNGKeyArray
 
 from ._early_stop import EarlyStopping
+from ._model import mixture_log_density
 from ._multimodal import SUBSETS, CueExpert, MultiModalVAE
-from ._refit import _optimizer
+from ._refit import _adam_step, _optimizer
 
 
 def _log_q(model: MultiModalVAE, y, f, has_y, has_f, c, z):
-    log_w, means, stds = model.encode_masked(y, f, has_y, has_f)
-    m, s = means[c], stds[c]
-    return log_w[c] + jnp.sum(-0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi))
+    return mixture_log_density(*model.encode_masked(y, f, has_y, has_f), c, z)
 
 
 def _loss(encoder, model, y, f, has_y, has_f, c, z):
@@ -28,13 +27,6 @@ def _loss(encoder, model, y, f, has_y, has_f, c, z):
     model = eqx.tree_at(lambda m: m.encoder, model, encoder)
     log_q = jax.vmap(_log_q, in_axes=(None, 0, 0, 0, 0, 0, 0))(model, y, f, has_y, has_f, c, z)
     return -jnp.mean(log_q)
-
-
-@eqx.filter_jit
-def _step(encoder, opt_state, model, y, f, has_y, has_f, c, z, optimizer):
-    loss, grads = eqx.filter_value_and_grad(_loss)(encoder, model, y, f, has_y, has_f, c, z)
-    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(encoder, eqx.is_array))
-    return eqx.apply_updates(encoder, updates), opt_state, loss
 
 
 def subset_flags(n: int, rng: np.random.Generator, dtype) -> tuple[np.ndarray, np.ndarray]:
@@ -134,10 +126,10 @@ def fit_multimodal(
         idx = rng.choice(n, size, replace=False)
         has_y, has_f = subset_flags(size, rng, dtype)
         has_y, has_f = _without_windows(windowless[idx], has_y, has_f)
-        encoder, opt_state, loss = _step(
-            encoder, opt_state, model, jnp.asarray(y_norm[idx]), jnp.asarray(f[idx], dtype),
-            jnp.asarray(has_y), jnp.asarray(has_f), jnp.asarray(c[idx]),
-            jnp.asarray(z[idx], dtype), optimizer,
+        encoder, opt_state, loss = _adam_step(
+            _loss, encoder, opt_state, optimizer, model, jnp.asarray(y_norm[idx]),
+            jnp.asarray(f[idx], dtype), jnp.asarray(has_y), jnp.asarray(has_f),
+            jnp.asarray(c[idx]), jnp.asarray(z[idx], dtype),
         )  # fmt: skip
         losses.append(loss)
     val_losses = []

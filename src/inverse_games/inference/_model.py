@@ -300,9 +300,22 @@ def posterior_log_density(
     model: StructuredVAE, y: Float[Array, " k"], c: Int[Array, ""], z: Float[Array, " L"]
 ) -> Float[Array, ""]:
     """`log q(c, z | y)` of the model's encoder."""
-    log_w, means, stds = model.encode(y)
+    return mixture_log_density(*model.encode(y), c, z)
+
+
+def mixture_log_density(
+    log_weights: Float[Array, " K"],
+    means: Float[Array, "K L"],
+    stds: Float[Array, "K L"],
+    c: Int[Array, ""],
+    z: Float[Array, " L"],
+) -> Float[Array, ""]:
+    """`log w_c + log N(z; means[c], diag(stds[c]^2))` of a mixture of diagonal Gaussians
+    (an encoder's output, `encode`)."""
     m, s = means[c], stds[c]
-    return log_w[c] + jnp.sum(-0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi))
+    return log_weights[c] + jnp.sum(
+        -0.5 * ((z - m) / s) ** 2 - jnp.log(s) - 0.5 * jnp.log(2 * jnp.pi)
+    )
 
 
 def moment_matched_prior(

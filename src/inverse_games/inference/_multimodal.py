@@ -143,11 +143,7 @@ class MultiModalVAE(eqx.Module):
         it, for features that are raw pixels (`perception.RawPixels`)."""
         if fusion not in FUSIONS:
             raise ValueError(f"MultiModalVAE: fusion must be one of {FUSIONS}, got {fusion!r}")
-        if expert not in EXPERTS or (expert == "cnn" and fusion != "product"):
-            raise ValueError(
-                f"MultiModalVAE: expert must be one of {EXPERTS} ('cnn' with the product "
-                f"fusion only), got {expert!r} with {fusion!r}"
-            )
+        check_expert("MultiModalVAE", expert, fusion)
         feature_mean, feature_std = jnp.asarray(feature_mean), jnp.asarray(feature_std)
         if feature_mean.ndim != 1 or feature_mean.shape != feature_std.shape:
             raise ValueError(
@@ -318,6 +314,15 @@ class MultiModalVAE(eqx.Module):
     def astype(self, dtype) -> MultiModalVAE:
         return jax.tree_util.tree_map(
             lambda x: x.astype(dtype) if eqx.is_inexact_array(x) else x, self
+        )
+
+
+def check_expert(owner: str, expert: str, fusion: str) -> None:
+    """Refuse an unknown frame expert, or the CNN with a fusion other than the product."""
+    if expert not in EXPERTS or (expert == "cnn" and fusion != "product"):
+        raise ValueError(
+            f"{owner}: expert must be one of {EXPERTS} ('cnn' with the product fusion "
+            f"only), got {expert!r} with fusion {fusion!r}"
         )
 
 

@@ -147,16 +147,19 @@ def _pairs_loss(encoder, model, y, c, z, w):
 
 @functools.lru_cache(maxsize=8)
 def _optimizer(learning_rate: float, steps: int) -> optax.GradientTransformation:
-    # One object per setting: `_fit_step` is compiled once, not once per round.
+    # One object per setting: `_adam_step` is compiled once, not once per round.
     schedule = optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05)
     return optax.chain(optax.clip_by_global_norm(10.0), optax.adam(schedule))
 
 
 @eqx.filter_jit
-def _fit_step(encoder, opt_state, model, y, c, z, w, optimizer):
-    loss, grads = eqx.filter_value_and_grad(_pairs_loss)(encoder, model, y, c, z, w)
-    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(encoder, eqx.is_array))
-    return eqx.apply_updates(encoder, updates), opt_state, loss
+def _adam_step(loss_fn, module, opt_state, optimizer, *args):
+    """One step of `optimizer` on `loss_fn(module, *args)` over `module`'s arrays: the
+    moved module, the new optimiser state and the loss (every fit of an encoder or a
+    decoder to fixed targets: this refit, the image path's, the image decoder's)."""
+    loss, grads = eqx.filter_value_and_grad(loss_fn)(module, *args)
+    updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(module, eqx.is_array))
+    return eqx.apply_updates(module, updates), opt_state, loss
 
 
 def fit_encoder(
@@ -183,15 +186,16 @@ def fit_encoder(
     size = min(batch_size, len(ok))
     for _ in range(steps):
         idx = jnp.asarray(rng.choice(ok, size, replace=False))
-        encoder, opt_state, loss = _fit_step(
+        encoder, opt_state, loss = _adam_step(
+            _pairs_loss,
             encoder,
             opt_state,
+            optimizer,
             model,
             pairs.observations[idx],
             pairs.components[idx],
             pairs.latents[idx],
             pairs.weights[idx],
-            optimizer,
         )
         losses.append(loss)  # kept on the device: no host sync per step
     return eqx.tree_at(lambda m: m.encoder, model, encoder), np.asarray(jnp.stack(losses))

@@ -26,7 +26,7 @@ from ._checkpoint import RunError, read_run, write_leaves, write_run
 from ._data import dataset_fingerprint
 from ._feature_decoder import LOG_2PI, fit_feature_decoder
 from ._fit_multimodal import fit_multimodal
-from ._multimodal import EXPERTS, FUSIONS, MultiModalVAE
+from ._multimodal import FUSIONS, MultiModalVAE, check_expert
 
 MULTIMODAL_FILE = "model-multimodal.eqx"
 
@@ -63,11 +63,7 @@ class FusionConfig(eqx.Module):
     def __check_init__(self):
         if self.fusion not in FUSIONS:
             raise ValueError(f"FusionConfig: fusion must be one of {FUSIONS}, got {self.fusion!r}")
-        if self.expert not in EXPERTS or (self.expert == "cnn" and self.fusion != "product"):
-            raise ValueError(
-                f"FusionConfig: expert must be one of {EXPERTS} ('cnn' with the product "
-                f"fusion only), got {self.expert!r} with fusion {self.fusion!r}"
-            )
+        check_expert("FusionConfig", self.expert, self.fusion)
         if not (self.widths and all(isinstance(w, int) and w >= 1 for w in self.widths)):
             raise ValueError(f"FusionConfig: widths must be positive integers, got {self.widths}")
         widths = self.decoder_widths
@@ -155,7 +151,13 @@ def train_multimodal(
     with np.load(path, allow_pickle=False) as f:
         episodes, estimates, fitted = f["episodes"], f["estimates"], f["fitted"]
     windows = dataset.windows("train")
-    features = dataset.window_features(backbone, "train")
+    # Every frame's features, read once: a window's are those of its last frame.
+    episode_ids = dataset.episodes("train")["episode"]
+    per_frame = dataset.episode_features(backbone, "train")  # (n, S + 1, F)
+    row_of = {int(e): i for i, e in enumerate(episode_ids)}
+    early = int(dataset.manifest["window"])
+    rows = np.array([row_of[int(e)] for e in windows["window_episode"]])
+    features = per_frame[rows, windows["window_start"] + early]
     goal_of = {int(e): g for e, g, ok in zip(episodes, estimates, fitted, strict=True) if ok}
     keep = np.array([int(e) in goal_of for e in windows["window_episode"]])
     if not keep.any():
@@ -164,10 +166,8 @@ def train_multimodal(
     y, f = windows["observations"][keep], features[keep]
     # The frames before the first full window (the opponent has just appeared) as
     # examples without a window (NaN rows): the image path is asked for them alone.
-    early = int(dataset.manifest["window"])
     if config.early_frames:
-        episode_ids = dataset.episodes("train")["episode"]
-        first = dataset.episode_features(backbone, "train")[:, :early]  # (n, T, F)
+        first = per_frame[:, :early]  # (n, T, F)
         mine = np.array([int(e) in goal_of for e in episode_ids])
         ep = np.concatenate([ep, np.repeat(episode_ids[mine], early)])
         f = np.concatenate([f, first[mine].reshape(-1, f.shape[1])])

@@ -15,8 +15,9 @@ dataset's frames.
 
 from ._backbone import AbstractBackbone
 from ._crop import ObjectCrop
-from ._efficientnet import EfficientNetLite0, backbone, efficientnet_lite0, weights_path
+from ._efficientnet import EfficientNetLite0, efficientnet_lite0, weights_path
 from ._pixels import RawPixels, image_side
+from ._registry import backbone
 from ._torch_file import WeightsError, read_state_dict
 
 __all__ = [

@@ -20,8 +20,6 @@ import numpy as np
 from jaxtyping import Array, Float, UInt8
 
 from ._backbone import AbstractBackbone, float_frame
-from ._crop import ObjectCrop
-from ._pixels import RawPixels
 from ._torch_file import WeightsError, read_state_dict
 
 WEIGHTS_SHA256 = "579344248a93e23026e6b78f1f6faf0bc1d282386f6c881cdbaacd49cabf77db"
@@ -187,27 +185,3 @@ def efficientnet_lite0(path: str | None = None, *, resize: int | None = None) ->
     except KeyError as err:
         raise WeightsError(f"weights file lacks {err} (not EfficientNet-Lite0 weights?)") from None
     return EfficientNetLite0(stem=stem, blocks=tuple(blocks), head=head, resize=resize)
-
-
-def backbone(name: str) -> AbstractBackbone:
-    """A built-in backbone by its `name` (the key its features are cached under):
-    `efficientnet-lite0`, or `efficientnet-lite0@SIZE` (frames resized to SIZE first), or
-    `pixels@SIZE` (the raw pixels at SIZE, `RawPixels`, for a network trained end to end),
-    each followed by `+cropN` for object-centric features of the `N`-pixel square
-    around a vehicle (`ObjectCrop`; for example `efficientnet-lite0@96+crop24`)."""
-    head, plus, crop = name.rpartition("+crop")
-    if plus:
-        if not crop.isdigit():
-            raise ValueError(f"unknown backbone {name!r}: +crop takes a pixel size (+crop24)")
-        return ObjectCrop(backbone(head), size=int(crop))
-    if name == "efficientnet-lite0":
-        return efficientnet_lite0()
-    head, _, size = name.partition("@")
-    if head == "efficientnet-lite0" and size.isdigit() and int(size) >= 16:
-        return efficientnet_lite0(resize=int(size))
-    if head == "pixels" and size.isdigit():
-        return RawPixels(size=int(size))
-    raise ValueError(
-        f"unknown backbone {name!r}: efficientnet-lite0, efficientnet-lite0@SIZE or "
-        "pixels@SIZE (a backbone of your own is an AbstractBackbone you build yourself)"
-    )

@@ -265,9 +265,8 @@ def simulate(
         if tracking is None:
             x = _step(game, x, u)
         else:
-            nominal = _step(game, x, u)
-            x, memory = tracking.step(game, x, u, memory)
-            tracking_errors.append(_position_gap(game, x, nominal))
+            x, memory, gap = tracking.step(game, x, u, memory)
+            tracking_errors.append(gap)
         history = history.at[:, t + 1].set(x)
         states.append(x)
         controls.append(u)
@@ -372,15 +371,3 @@ def _ego_step(plan, fallback, x, scenario, nu):
 @eqx.filter_jit
 def _step(game, x, u):
     return jax.vmap(game.step)(x, u)
-
-
-@eqx.filter_jit
-def _position_gap(game, x, nominal):
-    """`(E,)` the largest distance between a player's position in `x` and `nominal`."""
-    gaps = [
-        jnp.linalg.norm(a[:, :2] - b[:, :2], axis=-1)
-        for a, b in zip(
-            jax.vmap(game.split_state)(x), jax.vmap(game.split_state)(nominal), strict=True
-        )
-    ]
-    return jnp.max(jnp.stack(gaps), axis=0)

@@ -83,9 +83,10 @@ class PIDTracking(eqx.Module):
         x: Float[Array, "E nx"],
         u: Float[Array, "E nu"],
         memory: Float[Array, "E N 3"],
-    ) -> tuple[Float[Array, "E nx"], Float[Array, "E N 3"]]:
+    ) -> tuple[Float[Array, "E nx"], Float[Array, "E N 3"], Float[Array, " E"]]:
         """The joint states after one step of tracking the joint controls `u` from `x`,
-        and the controllers' new state."""
+        the controllers' new state, and the tracking error: the largest distance of a
+        vehicle's position from where its control would have put it."""
         return _step(self, game, x, u, memory)
 
 
@@ -98,7 +99,8 @@ def _step(tracking, game, x, u, memory):
             _track(tracking, p, x_i, u_i, m_i)
             for p, x_i, u_i, m_i in zip(game.players, xs, us, memory, strict=True)
         ]
-        return jnp.concatenate([o[0] for o in out]), jnp.stack([o[1] for o in out])
+        gap = jnp.max(jnp.stack([o[2] for o in out]))
+        return jnp.concatenate([o[0] for o in out]), jnp.stack([o[1] for o in out]), gap
 
     return jax.vmap(one)(x, u, memory)
 
@@ -117,6 +119,8 @@ def _track(tracking: PIDTracking, player, x, u, memory):
         tau = jnp.asarray(tau, x.dtype)
         return jnp.where(tau > 0, -jnp.expm1(-h / jnp.where(tau > 0, tau, 1.0)), 1.0)
 
+    accel_share, steer_share = lag(tracking.accel_time), lag(tracking.steer_time)
+
     def substep(carry, k):
         state, act, integral = carry
         frac = k / n  # the plan's progress at the start of this substep
@@ -125,9 +129,9 @@ def _track(tracking: PIDTracking, player, x, u, memory):
         integral = integral + e_v * h
         cmd = jnp.stack([u[0] + kp * e_v + ki * integral, u[1] + tracking.heading_gain * e_h])
         cmd = jnp.clip(cmd, u_lo, u_hi)
-        accel = act[0] + lag(tracking.accel_time) * (cmd[0] - act[0])
+        accel = act[0] + accel_share * (cmd[0] - act[0])
         steer = act[1] + jnp.clip(
-            lag(tracking.steer_time) * (cmd[1] - act[1]),
+            steer_share * (cmd[1] - act[1]),
             -tracking.steer_rate * h,
             tracking.steer_rate * h,
         )
@@ -138,7 +142,8 @@ def _track(tracking: PIDTracking, player, x, u, memory):
 
     init = (x, memory[:2], memory[2])
     (state, act, integral), _ = jax.lax.scan(substep, init, jnp.arange(n, dtype=x.dtype))
-    return state, jnp.concatenate([act, integral[None]])
+    gap = jnp.linalg.norm(state[:2] - ref[:2])
+    return state, jnp.concatenate([act, integral[None]]), gap
 
 
 def _wrap(angle):
