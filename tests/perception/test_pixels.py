@@ -42,6 +42,8 @@ def test_bad_frames_sizes_and_names_are_refused():
         backbone("pixels@big")
     with pytest.raises(ValueError, match="not a square RGB image"):
         image_side(1280)
+    with pytest.raises(ValueError, match=r"flattened 8 x 8 RGB image \(192,\), got shape \(191,\)"):
+        PixelCNN(8, key=jax.random.PRNGKey(0))(jnp.zeros(191))
 
 
 @pytest.mark.parametrize("side", [24, 9, 8])

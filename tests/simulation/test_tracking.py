@@ -84,6 +84,12 @@ def test_bad_settings_and_other_vehicles_are_refused():
         PIDTracking(steer_rate=0.0)
     with pytest.raises(ValueError, match="substeps must be an integer >= 1"):
         PIDTracking(substeps=0)
+    tracking, x, u = PIDTracking(), *_inputs(4)
+    memory = tracking.init(GAME, 4, x.dtype)
+    with pytest.raises(ValueError, match=r"u has shape \(4, 3\), expected \(4, 4\)"):
+        tracking.step(GAME, x, u[:, :3], memory)
+    with pytest.raises(ValueError, match=r"memory has shape \(3, 2, 3\), expected"):
+        tracking.step(GAME, x, u, memory[:3])
     from inverse_games.games import Player, Unicycle
 
     player = Player(dynamics=Unicycle(), cost=lambda x, u, p: jnp.sum(u[0] ** 2))

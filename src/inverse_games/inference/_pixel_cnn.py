@@ -53,6 +53,11 @@ class PixelCNN(eqx.Module):
         return self.convs[-1].out_channels * size * size
 
     def __call__(self, x: Float[Array, " P"]) -> Float[Array, " D"]:
+        if jnp.shape(x) != (self.side * self.side * 3,):
+            raise ValueError(
+                f"PixelCNN: reads a flattened {self.side} x {self.side} RGB image "
+                f"({self.side * self.side * 3},), got shape {jnp.shape(x)}"
+            )
         image = jnp.transpose(x.reshape(self.side, self.side, 3), (2, 0, 1))  # (3, S, S)
         image = image.astype(self.convs[0].weight.dtype)
         for conv in self.convs:

@@ -87,6 +87,15 @@ class PIDTracking(eqx.Module):
         """The joint states after one step of tracking the joint controls `u` from `x`,
         the controllers' new state, and the tracking error: the largest distance of a
         vehicle's position from where its control would have put it."""
+        n = jnp.shape(x)[0] if jnp.ndim(x) == 2 else None
+        want = {"x": (n, game.state_dim), "u": (n, sum(game.control_dims)),
+                "memory": (n, game.n_players, 3)}  # fmt: skip
+        for name, value in (("x", x), ("u", u), ("memory", memory)):
+            if n is None or jnp.shape(value) != want[name]:
+                raise ValueError(
+                    f"PIDTracking.step: {name} has shape {jnp.shape(value)}, expected "
+                    f"{want[name]} (E episodes of the game's joint state and controls)"
+                )
         return _step(self, game, x, u, memory)
 
 
