@@ -25,7 +25,7 @@ from inverse_games.inference import (  # noqa: E402
     StructuredVAE,
     VAEConfig,  # noqa: E402
 )
-from inverse_games.inference._train_steps import _nets, _train_step, build_optimizer  # noqa: E402
+from inverse_games.inference.training._train_steps import _nets, _train_step, build_optimizer  # noqa: E402
 from inverse_games.solver import SemismoothNewton, solve_mcp_batch  # noqa: E402
 
 out = {"devices": len(jax.devices())}

@@ -60,3 +60,29 @@ def use_all_cores(count: int | None = None) -> int:
             f"imports ({err})"
         ) from None
     return int(count)
+
+
+def check_devices(devices, where: str) -> tuple[jax.Device, ...] | None:
+    """The devices a batch of work is split over, checked: the one meaning of `devices=`
+    everywhere in the library.
+
+    `None` (the default everywhere) is the default device, no splitting. A sequence of
+    `jax.Device` (for example `jax.devices()`, after `use_all_cores()` on a CPU) splits
+    the work over them; a single device is the same as `None`. Anything else, an empty
+    sequence or a device listed twice raises naming `where` (the argument's owner)."""
+    if devices is None:
+        return None
+    if isinstance(devices, jax.Device):
+        devices = (devices,)
+    try:
+        devices = tuple(devices)
+    except TypeError:
+        devices = (devices,)
+    if not devices or not all(isinstance(d, jax.Device) for d in devices):
+        raise TypeError(
+            f"{where}: devices must be None or a non-empty sequence of jax.Device (for "
+            f"example jax.devices()), got {devices!r}"
+        )
+    if len({(d.platform, d.id) for d in devices}) != len(devices):
+        raise ValueError(f"{where}: devices lists a device twice: {devices!r}")
+    return devices if len(devices) > 1 else None

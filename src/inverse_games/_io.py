@@ -1,8 +1,11 @@
-"""Atomic file writing: write to a temporary name in the target folder, then rename."""
+"""Files: atomic writing (a temporary name in the target folder, then a rename), atomic
+JSON, and SHA-256 digests of files and bytes."""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -31,3 +34,25 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    """The SHA-256 hex digest of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def sha256_bytes(data: bytes) -> str:
+    """The SHA-256 hex digest of `data`."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def write_json(path: str | os.PathLike, obj, *, indent: int | None = 1) -> None:
+    """Write `obj` as JSON to `path` atomically (`atomic_path`): readers see the old file
+    or the new one, never half of one. Keys are sorted, so that equal objects give equal
+    files."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=indent, sort_keys=True) + "\n")

@@ -116,15 +116,6 @@ class TaskError(RuntimeError):
         self.task = task
 
 
-def ray_available() -> bool:
-    """Whether Ray can be imported here."""
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def require_ray() -> ModuleType:
     """The `ray` module, or a `RuntimeError` saying how to install it."""
     try:

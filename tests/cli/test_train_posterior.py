@@ -7,7 +7,7 @@ from conftest import FAST, SMALL
 
 from inverse_games.cli import main
 from inverse_games.inference import load_run
-from inverse_games.inference._config_io import config_to_dict
+from inverse_games.inference.belief._config_io import config_to_dict
 
 
 def _toml(data: dict) -> str:

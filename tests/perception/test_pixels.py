@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from inverse_games.inference._pixel_cnn import PixelCNN
+from inverse_games.inference.belief._pixel_cnn import PixelCNN
 from inverse_games.perception import RawPixels, backbone, image_side
 
 FRAME = np.random.default_rng(0).integers(0, 256, (20, 20, 3), dtype=np.uint8)

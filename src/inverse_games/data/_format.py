@@ -25,7 +25,6 @@ by the next run.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import zipfile
 from pathlib import Path
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_path
+from .._io import sha256_file as sha256
 
 FORMAT = "inverse-games-dataset"
 VERSION = 1
@@ -52,14 +52,6 @@ class DatasetError(ValueError):
 
 def shard_name(index: int) -> str:
     return f"shard-{index:05d}.npz"
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def whole_files(folder: Path, files: dict[str, dict]) -> dict[str, dict]:

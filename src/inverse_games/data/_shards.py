@@ -81,12 +81,6 @@ def _remove_stale_temporaries(out: Path) -> None:
                 pass
 
 
-def _simulate_shard(scenario, settings, out: Path, index, start, stop, progress) -> dict:
-    """Simulate one chunk, write its shard atomically, return its manifest entry."""
-    arrays = simulate_chunk(scenario, settings, start, stop, progress=progress)
-    return _write_chunk(out, index, start, stop, arrays)
-
-
 def _write_chunk(out: Path, index, start, stop, arrays: dict[str, np.ndarray]) -> dict:
     """Write a simulated chunk as shard `index` atomically, return its manifest entry."""
     digest = write_shard(out / shard_name(index), arrays)

@@ -38,6 +38,63 @@ from ..solver import KKTStructure
 from ..solver._structure import _KKTJac
 
 
+def _hessian_block(h_x, h_u, own, sens_i, sens_before_i, sens_k, nx, spread):
+    """Player i's stationarity rows' block for player k's controls, `(T nu_i, T nu_k)`:
+    the stage Hessian rows `hrow` split by k's state `h_x` `(T, nx_i + nu_i, nx_k)` and
+    control `h_u` `(T, nx_i + nu_i, nu_k)` columns, chained through the sensitivities;
+    `own` (k == i only) adds i's dynamics' second-order blocks `(K_xx, K_xu, K_ux, K_uu)`."""
+    horizon = sens_i.shape[0]
+    hxx, hux = h_x[:, :nx], h_x[:, nx:]
+    hxu, huu = h_u[:, :nx], h_u[:, nx:]
+    nu = hux.shape[1]
+    if own is not None:
+        kxx, _, _, kuu = own
+        # K_xx,t pairs with S_t = S_{(t-1)+1}: shift it onto the S_{t+1} index.
+        hxx = hxx + jnp.concatenate([kxx[1:], jnp.zeros_like(kxx[:1])], axis=0)
+        huu = huu + kuu
+    # xx: one matrix product over all steps
+    y = jnp.einsum("tab,tbj->taj", hxx, sens_k).reshape(horizon * nx, -1)
+    block = sens_i.reshape(horizon * nx, -1).T @ y
+    # xu and ux: step t's control block
+    cxu = jnp.einsum("txi,txu->tiu", sens_i, hxu)
+    cux = jnp.einsum("tux,txj->tuj", hux, sens_k)
+    if own is not None:
+        _, kxu, kux, _ = own
+        cxu = cxu + jnp.einsum("txi,txu->tiu", sens_before_i, kxu)
+        cux = cux + jnp.einsum("tux,txj->tuj", kux, sens_before_i)
+    block = block + cxu.transpose(1, 0, 2).reshape(horizon * nu, -1)
+    return block + cux.reshape(horizon * nu, -1) + spread(huu)
+
+
+def _sensitivities(game, x0, u_flat, controls):
+    """Per player `k`: states `x_1 .. x_T`, states `x_0 .. x_{T-1}`, dynamics Jacobians
+    `A_t = df/dx`, and the sensitivities `S_t = dx_t/du` `(nx, T nu)` for `t = 1 .. T`
+    and `0 .. T-1`, by `S_{t+1} = A_t S_t + B_t E_t` with `S_0 = 0`."""
+    horizon, dtype = game.horizon, u_flat.dtype
+    eye_t = jnp.eye(horizon, dtype=dtype)
+    trajectory = game.rollout(x0, u_flat)
+    states, before, jac_x, sens, sens_before = [], [], [], [], []
+    for k, player in enumerate(game.players):
+        dyn, nx, nu = player.dynamics, game.state_dims[k], game.control_dims[k]
+        xs = trajectory.states[k][1:]  # x_1 .. x_T
+        xb = trajectory.states[k][:-1]  # x_0 .. x_{T-1}
+        a, b = jax.vmap(jax.jacfwd(dyn, argnums=(0, 1)))(xb, controls[k])
+
+        def sens_body(s, abe, nx=nx, nu=nu):
+            a_t, b_t, e_t = abe
+            s_next = a_t @ s + jnp.einsum("xu,s->xsu", b_t, e_t).reshape(nx, horizon * nu)
+            return s_next, s_next
+
+        s0 = jnp.zeros((nx, horizon * nu), dtype)
+        sk = jax.lax.scan(sens_body, s0, (a, b, eye_t))[1]  # S_1 .. S_T
+        states.append(xs)
+        before.append(xb)
+        jac_x.append(a)
+        sens.append(sk)
+        sens_before.append(jnp.concatenate([s0[None], sk[:-1]], axis=0))  # S_0 .. S_{T-1}
+    return states, before, jac_x, sens, sens_before
+
+
 class StagewiseStructure(KKTStructure):
     """`KKTStructure` of a `TrajectoryGame` that linearises stage by stage (see module).
 
@@ -68,27 +125,7 @@ class StagewiseStructure(KKTStructure):
         eye_t = jnp.eye(horizon, dtype=dtype)
 
         # ---- per player: rollout, dynamics Jacobians, sensitivities ---------------------
-        trajectory = game.rollout(x0, u_flat)
-        states, before, jac_x, sens, sens_before = [], [], [], [], []
-        for k, player in enumerate(game.players):
-            dyn, nx, nu = player.dynamics, nxs[k], nus[k]
-            xs = trajectory.states[k][1:]  # x_1 .. x_T
-            xb = trajectory.states[k][:-1]  # x_0 .. x_{T-1}
-            a, b = jax.vmap(jax.jacfwd(dyn, argnums=(0, 1)))(xb, controls[k])
-
-            # S_{t+1} = A_t S_t + B_t E_t with S_0 = 0, S_t = dx_t/du (nx, T nu).
-            def sens_body(s, abe, nx=nx, nu=nu):
-                a_t, b_t, e_t = abe
-                s_next = a_t @ s + jnp.einsum("xu,s->xsu", b_t, e_t).reshape(nx, horizon * nu)
-                return s_next, s_next
-
-            s0 = jnp.zeros((nx, horizon * nu), dtype)
-            sk = jax.lax.scan(sens_body, s0, (a, b, eye_t))[1]  # S_1 .. S_T
-            states.append(xs)
-            before.append(xb)
-            jac_x.append(a)
-            sens.append(sk)
-            sens_before.append(jnp.concatenate([s0[None], sk[:-1]], axis=0))  # S_0 .. S_{T-1}
+        states, before, jac_x, sens, sens_before = _sensitivities(game, x0, u_flat, controls)
 
         # ---- stage vectors s_t = (x^k_{t+1}, u^k_t)_k ----------------------------------
         widths = [nx + nu for nx, nu in zip(nxs, nus, strict=True)]
@@ -147,7 +184,7 @@ class StagewiseStructure(KKTStructure):
         # ---- stationarity Jacobian, player by player --------------------------------------
         rows = []
         for i in range(n_players):
-            nx, nu = nxs[i], nus[i]
+            nx = nxs[i]
             grad = jax.grad(lambda s, lam_t, i=i: lagrangian(i, s, lam_t))
             own = jnp.eye(dim, dtype=dtype)[off[i] : off[i + 1]]
 
@@ -177,27 +214,12 @@ class StagewiseStructure(KKTStructure):
             )(jnp.concatenate([before[i], controls[i]], axis=1), p)
             kxx, kxu, kux, kuu = kk[:, :nx, :nx], kk[:, :nx, nx:], kk[:, nx:, :nx], kk[:, nx:, nx:]
 
-            blocks = []
-            for k in range(n_players):
-                hxx = hrow[:, :nx, xpart[k]]
-                hxu = hrow[:, :nx, upart[k]]
-                hux = hrow[:, nx:, xpart[k]]
-                huu = hrow[:, nx:, upart[k]]
-                if k == i:
-                    # K_xx,t pairs with S_t = S_{(t-1)+1}: shift it onto the S_{t+1} index.
-                    hxx = hxx + jnp.concatenate([kxx[1:], jnp.zeros_like(kxx[:1])], axis=0)
-                    huu = huu + kuu
-                # xx: one matrix product over all steps
-                y = jnp.einsum("tab,tbj->taj", hxx, sens[k]).reshape(horizon * nx, -1)
-                block = sens[i].reshape(horizon * nx, -1).T @ y
-                # xu and ux: step t's control block
-                cxu = jnp.einsum("txi,txu->tiu", sens[i], hxu)
-                cux = jnp.einsum("tux,txj->tuj", hux, sens[k])
-                if k == i:
-                    cxu = cxu + jnp.einsum("txi,txu->tiu", sens_before[i], kxu)
-                    cux = cux + jnp.einsum("tux,txj->tuj", kux, sens_before[i])
-                block = block + cxu.transpose(1, 0, 2).reshape(horizon * nu, -1)
-                block = block + cux.reshape(horizon * nu, -1) + spread(huu)
-                blocks.append(block)
+            blocks = [
+                _hessian_block(
+                    hrow[:, :, xpart[k]], hrow[:, :, upart[k]], (kxx, kxu, kux, kuu) if k == i
+                    else None, sens[i], sens_before[i], sens[k], nx, spread,
+                )
+                for k in range(n_players)
+            ]  # fmt: skip
             rows.append(jnp.concatenate(blocks, axis=1))
         return _KKTJac(jxx=jnp.concatenate(rows, axis=0), g=g)

@@ -22,6 +22,7 @@ sequential Levenberg-Marquardt retry (`rescue=True`, off by default) is counted 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
@@ -177,120 +178,138 @@ def simulate(
         `EpisodeBatch`.
     """
     steps = scenario.episode_steps if steps is None else int(steps)
-    if steps < 1:
-        raise ValueError(f"simulate: steps must be >= 1, got {steps}")
-    game = scenario.game()
-    x = jnp.asarray(initial_states)
-    if x.ndim != 2 or x.shape[1] != game.state_dim:
-        raise ValueError(
-            f"simulate: initial_states has shape {x.shape}, expected (E, {game.state_dim})"
-        )
-    n_ep = x.shape[0]
+    x = _checked_states(scenario, initial_states, steps)
+    game, n_ep = scenario.game(), x.shape[0]
     key = jax.random.PRNGKey(0) if key is None else key
-    nu = sum(game.control_dims)
-    nu0 = game.control_dims[0]
-
-    warm_solver = STEP_SOLVER if solver is None else solver
+    solve = functools.partial(
+        solve_games, game, slots=slots, solver=STEP_SOLVER if solver is None else solver,
+        accept=scenario.admissible, devices=devices,
+    )  # fmt: skip
     # The first (cold) solve uses the same options as the warm ones: one compilation
     # instead of two (compiling dominated short runs), and episode starts are easy
     # (median 10 iterations, well inside the warm cap).
-    one = jax.tree_util.tree_map(lambda a: a[0], params)
-    n_z = game.mcp_size(x.dtype, one)
-    first = solve_games(
-        game,
-        x,
-        params,
-        warm_starts=jnp.zeros((n_ep, n_z), x.dtype),
-        slots=slots,
-        solver=warm_solver,
-        accept=scenario.admissible,
-        devices=devices,
-    )
-    layout = first.layout
-    shift = _Shift(game.horizon, game.control_dims, layout)
+    n_z = game.mcp_size(x.dtype, jax.tree_util.tree_map(lambda a: a[0], params))
+    sol = solve(x, params, warm_starts=jnp.zeros((n_ep, n_z), x.dtype))
+    shift = _Shift(game.horizon, game.control_dims, sol.layout)
     fallback = _Fallback(
-        controls=jnp.zeros((n_ep, game.horizon, nu), x.dtype),
+        controls=jnp.zeros((n_ep, game.horizon, sum(game.control_dims)), x.dtype),
         age=jnp.full((n_ep,), game.horizon, jnp.int32),  # no plan yet: brake
-        warm=jnp.zeros_like(first.mcp.z),
+        warm=jnp.zeros_like(sol.mcp.z),
     )
     history = jnp.zeros((n_ep, steps + 1, game.state_dim), x.dtype).at[:, 0].set(x)
+    ego = None
     if planner is not None:
         key, sub = jax.random.split(key)
-        if planner_keys is None:
-            planner_keys = jax.random.split(sub, n_ep)
-        elif jnp.shape(planner_keys)[:1] != (n_ep,):
-            raise ValueError(
-                f"simulate: planner_keys has shape {jnp.shape(planner_keys)}, expected one "
-                f"key per episode ({n_ep}, ...)"
-            )
-        carry = planner.init(scenario, x, params, key=planner_keys)
-        ego_fallback = fallback
+        ego = _Ego(planner, _planner_init(planner, scenario, x, params, sub, planner_keys),
+                   fallback)  # fmt: skip
     memory = None if tracking is None else tracking.init(game, n_ep, x.dtype)
-    tracking_errors = []
-    states, controls, fails, ego_fails, iters, plans, rescued = [x], [], [], [], [], [], []
-    beliefs, ego_codes, ego_iters, ego_plans = [], [], [], []
-    sol = first
+    record = _Record(x, record_plans)
     for t in range(steps):
         if t > 0:
-            sol = solve_games(
-                game,
-                x,
-                params,
-                warm_starts=fallback.warm,
-                slots=slots,
-                solver=warm_solver,
-                accept=scenario.admissible,
-                devices=devices,
-            )
+            sol = solve(x, params, warm_starts=fallback.warm)
+        saved = jnp.zeros((n_ep,), bool)
         if rescue and t > 0:
             sol, saved = _rescue(game, sol, x, params, fallback.warm)
-        else:
-            saved = jnp.zeros((n_ep,), bool)
-        rescued.append(saved)
         u, fallback, failed = _advance(scenario, sol, fallback, x, shift)
-        if planner is not None:
+        if ego is not None:
             key, sub = jax.random.split(key)
-            hist = History(states=history, t=jnp.asarray(t, jnp.int32))
-            plan, carry = planner.plan(carry, hist, key=sub)
-            ego_u, ego_fallback, code = _ego_step(plan, ego_fallback, x, scenario, nu)
-            u = jnp.concatenate([ego_u, u[:, nu0:]], axis=1)
-            ego_fails.append(~plan.ok)
-            beliefs.append(plan.belief)
-            ego_codes.append(code)
-            ego_iters.append(plan.iterations)
-            if record_plans:
-                ego_plans.append(plan.controls)
+            u = ego.step(scenario, History(states=history, t=jnp.asarray(t, jnp.int32)), x,
+                         u, sub, record)  # fmt: skip
         else:
-            ego_fails.append(jnp.zeros((n_ep,), bool))
+            record.ego_fails.append(jnp.zeros((n_ep,), bool))
+        gap = None
         if tracking is None:
             x = _step(game, x, u)
         else:
             x, memory, gap = tracking.step(game, x, u, memory)
-            tracking_errors.append(gap)
         history = history.at[:, t + 1].set(x)
-        states.append(x)
-        controls.append(u)
-        fails.append(failed)
-        iters.append(sol.iterations)
-        if record_plans:
-            plans.append(_joint_states(sol))
+        record.step(x, u, failed, sol, saved, gap)
         if progress is not None:
             progress(t + 1, steps)
-    return EpisodeBatch(
-        states=jnp.stack(states, axis=1),
-        controls=jnp.stack(controls, axis=1),
-        params=params,
-        failures=jnp.stack(fails, axis=1),
-        ego_failures=jnp.stack(ego_fails, axis=1),
-        rescued=jnp.stack(rescued, axis=1),
-        iterations=jnp.stack(iters, axis=1),
-        plans=jnp.stack(plans, axis=1) if record_plans else None,
-        beliefs=_stack(beliefs),
-        ego_fallback=_stack(ego_codes),
-        ego_iterations=_stack(ego_iters),
-        ego_plans=_stack(ego_plans),
-        tracking_error=jnp.stack(tracking_errors, axis=1) if tracking_errors else None,
-    )
+    return record.batch(params)
+
+
+def _checked_states(scenario, initial_states, steps: int):
+    if steps < 1:
+        raise ValueError(f"simulate: steps must be >= 1, got {steps}")
+    x = jnp.asarray(initial_states)
+    state_dim = scenario.game().state_dim
+    if x.ndim != 2 or x.shape[1] != state_dim:
+        raise ValueError(f"simulate: initial_states has shape {x.shape}, expected (E, {state_dim})")
+    return x
+
+
+def _planner_init(planner, scenario, x, params, key, planner_keys):
+    n_ep = x.shape[0]
+    if planner_keys is None:
+        planner_keys = jax.random.split(key, n_ep)
+    elif jnp.shape(planner_keys)[:1] != (n_ep,):
+        raise ValueError(
+            f"simulate: planner_keys has shape {jnp.shape(planner_keys)}, expected one "
+            f"key per episode ({n_ep}, ...)"
+        )
+    return planner.init(scenario, x, params, key=planner_keys)
+
+
+class _Ego:
+    """The ego's planner between steps: its carry and its own fallback plan."""
+
+    def __init__(self, planner, carry, fallback):
+        self.planner, self.carry, self.fallback = planner, carry, fallback
+
+    def step(self, scenario, hist, x, u, key, record):
+        """The joint controls with the ego's replaced by its plan's (recorded)."""
+        game = scenario.game()
+        nu, nu0 = sum(game.control_dims), game.control_dims[0]
+        plan, self.carry = self.planner.plan(self.carry, hist, key=key)
+        ego_u, self.fallback, code = _ego_step(plan, self.fallback, x, scenario, nu)
+        record.ego_fails.append(~plan.ok)
+        record.beliefs.append(plan.belief)
+        record.ego_codes.append(code)
+        record.ego_iters.append(plan.iterations)
+        if record.plans_on:
+            record.ego_plans.append(plan.controls)
+        return jnp.concatenate([ego_u, u[:, nu0:]], axis=1)
+
+
+class _Record:
+    """Every step's states, controls, solver reports and the ego's, stacked at the end."""
+
+    def __init__(self, x, plans_on: bool):
+        self.plans_on = plans_on
+        self.states, self.controls, self.fails, self.iters, self.rescued = [x], [], [], [], []
+        self.plans, self.tracking = [], []
+        self.ego_fails, self.beliefs, self.ego_codes, self.ego_iters, self.ego_plans = (
+            [], [], [], [], [],
+        )  # fmt: skip
+
+    def step(self, x, u, failed, sol, saved, gap) -> None:
+        self.states.append(x)
+        self.controls.append(u)
+        self.fails.append(failed)
+        self.iters.append(sol.iterations)
+        self.rescued.append(saved)
+        if gap is not None:
+            self.tracking.append(gap)
+        if self.plans_on:
+            self.plans.append(_joint_states(sol))
+
+    def batch(self, params) -> EpisodeBatch:
+        return EpisodeBatch(
+            states=jnp.stack(self.states, axis=1),
+            controls=jnp.stack(self.controls, axis=1),
+            params=params,
+            failures=jnp.stack(self.fails, axis=1),
+            ego_failures=jnp.stack(self.ego_fails, axis=1),
+            rescued=jnp.stack(self.rescued, axis=1),
+            iterations=jnp.stack(self.iters, axis=1),
+            plans=jnp.stack(self.plans, axis=1) if self.plans_on else None,
+            beliefs=_stack(self.beliefs),
+            ego_fallback=_stack(self.ego_codes),
+            ego_iterations=_stack(self.ego_iters),
+            ego_plans=_stack(self.ego_plans),
+            tracking_error=jnp.stack(self.tracking, axis=1) if self.tracking else None,
+        )
 
 
 def _stack(items):
@@ -301,9 +320,6 @@ def _stack(items):
 
 
 RESCUE_BATCH = 8  # failed members are retried this many at a time (one compilation)
-# Successful retries take 10-15 iterations; a retry that needs more is cut short (the
-# dense steps cost several times the fast ones).
-RESCUE_SOLVER = SemismoothNewton(max_iterations=40)
 
 
 def _rescue(game, sol, x, params, warm):

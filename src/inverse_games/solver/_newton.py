@@ -124,49 +124,46 @@ class SemismoothNewton(eqx.Module):
     fallback_patience: int | None = eqx.field(default=8, static=True)
 
     def __check_init__(self):
-        if self.atol is not None and not self.atol > 0:
-            raise ValueError(f"atol must be positive, got {self.atol}")
-        if self.max_iterations < 0:
-            raise ValueError(f"max_iterations must be >= 0, got {self.max_iterations}")
-        if not 0 < self.shrink < 1:
-            raise ValueError(f"shrink must lie in (0, 1), got {self.shrink}")
-        if not 0 < self.armijo < 0.5:
-            raise ValueError(f"armijo must lie in (0, 0.5), got {self.armijo}")
-        if self.memory < 1:
-            raise ValueError(f"memory must be >= 1, got {self.memory}")
-        if self.jacobian_reuse < 1:
-            raise ValueError(f"jacobian_reuse must be >= 1, got {self.jacobian_reuse}")
-        if self.max_backtracks < 0:
-            raise ValueError(f"max_backtracks must be >= 0, got {self.max_backtracks}")
-        if not self.projection_radius >= 0:
-            raise ValueError(f"projection_radius must be >= 0, got {self.projection_radius}")
-        if not (self.descent_rho >= 0 and self.descent_power > 0):
-            raise ValueError("descent_rho must be >= 0 and descent_power > 0")
-        if self.fallback_patience is not None and self.fallback_patience < 1:
-            raise ValueError(f"fallback_patience must be >= 1, got {self.fallback_patience}")
-        if self.fallback_stalls < 1:
-            raise ValueError(f"fallback_stalls must be >= 1, got {self.fallback_stalls}")
-        if not 0 <= self.restart_spread <= 1:
-            raise ValueError(f"restart_spread must lie in [0, 1], got {self.restart_spread}")
-        if self.max_restarts < 0:
-            raise ValueError(f"max_restarts must be >= 0, got {self.max_restarts}")
-        if self.stall_patience < 1:
-            raise ValueError(f"stall_patience must be >= 1, got {self.stall_patience}")
-        if not 0 < self.stall_decrease <= 1:
-            raise ValueError(f"stall_decrease must lie in (0, 1], got {self.stall_decrease}")
-        if self.fallback not in ("restart", "smoothing", "proximal"):
-            raise ValueError(
-                f"fallback must be 'restart', 'smoothing' or 'proximal', got {self.fallback!r}"
-            )
-        if not 0 < self.fallback_min <= self.fallback_init <= self.fallback_max:
-            raise ValueError(
-                "need 0 < fallback_min <= fallback_init <= fallback_max, got "
-                f"{self.fallback_min}, {self.fallback_init}, {self.fallback_max}"
-            )
-        if not 0 < self.fallback_decrease < 1 or not self.fallback_increase > 1:
-            raise ValueError("need 0 < fallback_decrease < 1 < fallback_increase")
-        if not 0 < self.fallback_accuracy < 1:
-            raise ValueError(f"fallback_accuracy must lie in (0, 1), got {self.fallback_accuracy}")
+        # (holds, message) in the order they are reported: the first that fails raises.
+        checks = (
+            (self.atol is None or self.atol > 0, f"atol must be positive, got {self.atol}"),
+            (self.max_iterations >= 0,
+             f"max_iterations must be >= 0, got {self.max_iterations}"),
+            (0 < self.shrink < 1, f"shrink must lie in (0, 1), got {self.shrink}"),
+            (0 < self.armijo < 0.5, f"armijo must lie in (0, 0.5), got {self.armijo}"),
+            (self.memory >= 1, f"memory must be >= 1, got {self.memory}"),
+            (self.jacobian_reuse >= 1,
+             f"jacobian_reuse must be >= 1, got {self.jacobian_reuse}"),
+            (self.max_backtracks >= 0,
+             f"max_backtracks must be >= 0, got {self.max_backtracks}"),
+            (self.projection_radius >= 0,
+             f"projection_radius must be >= 0, got {self.projection_radius}"),
+            (self.descent_rho >= 0 and self.descent_power > 0,
+             "descent_rho must be >= 0 and descent_power > 0"),
+            (self.fallback_patience is None or self.fallback_patience >= 1,
+             f"fallback_patience must be >= 1, got {self.fallback_patience}"),
+            (self.fallback_stalls >= 1,
+             f"fallback_stalls must be >= 1, got {self.fallback_stalls}"),
+            (0 <= self.restart_spread <= 1,
+             f"restart_spread must lie in [0, 1], got {self.restart_spread}"),
+            (self.max_restarts >= 0, f"max_restarts must be >= 0, got {self.max_restarts}"),
+            (self.stall_patience >= 1,
+             f"stall_patience must be >= 1, got {self.stall_patience}"),
+            (0 < self.stall_decrease <= 1,
+             f"stall_decrease must lie in (0, 1], got {self.stall_decrease}"),
+            (self.fallback in ("restart", "smoothing", "proximal"),
+             f"fallback must be 'restart', 'smoothing' or 'proximal', got {self.fallback!r}"),
+            (0 < self.fallback_min <= self.fallback_init <= self.fallback_max,
+             "need 0 < fallback_min <= fallback_init <= fallback_max, got "
+             f"{self.fallback_min}, {self.fallback_init}, {self.fallback_max}"),
+            (0 < self.fallback_decrease < 1 and self.fallback_increase > 1,
+             "need 0 < fallback_decrease < 1 < fallback_increase"),
+            (0 < self.fallback_accuracy < 1,
+             f"fallback_accuracy must lie in (0, 1), got {self.fallback_accuracy}"),
+        )  # fmt: skip
+        for holds, message in checks:
+            if not holds:
+                raise ValueError(message)
 
     def tolerance(self, dtype) -> float:
         if self.atol is not None:

@@ -19,19 +19,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
+from .._devices import check_devices
+
 _AXIS = "batch"
 
 
 def batch_mesh(devices: Sequence[jax.Device] | None) -> Mesh | None:
-    """A one-axis mesh over `devices`, or `None` for one device (no sharding)."""
+    """A one-axis mesh over `devices`, or `None` for `None` or one device (no sharding;
+    `check_devices`)."""
+    devices = check_devices(devices, "devices")
     if devices is None:
-        return None
-    devices = list(devices)
-    if not devices or not all(isinstance(d, jax.Device) for d in devices):
-        raise TypeError("devices must be a non-empty sequence of jax.Device (e.g. jax.devices())")
-    if len({d.id for d in devices}) != len(devices):
-        raise ValueError("devices: a device appears twice")
-    if len(devices) == 1:
         return None
     return Mesh(np.array(devices), (_AXIS,))
 
