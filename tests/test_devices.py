@@ -110,3 +110,23 @@ def test_sharded_solve_refuses_bad_devices():
     # One device: the plain path.
     sol = solve_mcp_batch(lambda z, q: z + q, devices=[d], **kw)
     assert bool(jnp.all(sol.converged))
+
+
+def test_one_meaning_of_devices_everywhere():
+    """`check_devices`: None and a single device mean the default device (no sharding);
+    anything else is refused naming the caller, before any work starts."""
+    import jax
+
+    from inverse_games._devices import check_devices
+    from inverse_games.inference.training._train_steps import training_devices
+    from inverse_games.solver._shard import batch_mesh
+
+    (device,) = jax.devices()[:1]
+    assert check_devices(None, "x") is None
+    assert check_devices(device, "x") is None and check_devices([device], "x") is None
+    assert training_devices(None) is None and batch_mesh(None) is None
+    for bad, error in (([], TypeError), ("cpu", TypeError), ([device, device], ValueError)):
+        with pytest.raises(error, match="train: devices"):
+            training_devices(bad)
+        with pytest.raises(error, match="devices"):
+            batch_mesh(bad)

@@ -50,9 +50,19 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def write_json(path: str | os.PathLike, obj, *, indent: int | None = 1) -> None:
+def write_json(
+    path: str | os.PathLike, obj, *, indent: int | None = 1, sort_keys: bool = True
+) -> None:
     """Write `obj` as JSON to `path` atomically (`atomic_path`): readers see the old file
-    or the new one, never half of one. Keys are sorted, so that equal objects give equal
-    files."""
+    or the new one, never half of one. Keys are sorted unless `sort_keys=False`, so that
+    equal objects give equal files; NumPy and JAX arrays and scalars are written as
+    lists and numbers."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=indent, sort_keys=True) + "\n")
+        text = json.dumps(obj, indent=indent, sort_keys=sort_keys, default=_plain)
+        tmp.write_text(text + "\n")
+
+
+def _plain(x):
+    if hasattr(x, "tolist") and hasattr(x, "dtype"):  # NumPy and JAX arrays, NumPy scalars
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")

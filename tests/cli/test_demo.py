@@ -40,6 +40,9 @@ def test_demo_writes_png_and_summary(tmp_path, capsys):
     # The belief part: the pretrained VAE's posterior (no solve), the training part
     # skipped on two episodes (fewer windows than a batch).
     assert "1000 posterior samples in" in printed and "training skipped" in printed
+    # Every stage is announced, and the failed solves counted are explained where shown.
+    assert "simulating 2 receding-horizon episodes" in printed and "compiling" in printed
+    assert "failed solves" in printed and "a failed solve is a step where" in printed
 
 
 def test_demo_rejects_an_ego_start_off_the_lane(tmp_path, capsys):

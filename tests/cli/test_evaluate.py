@@ -11,7 +11,7 @@ from inverse_games.cli import main
     [
         (["--run", "/no/such/run"], "/no/such/run"),
         (["--run", "pretrained:nope"], "no pretrained run 'nope'"),
-        (["--run", "pretrained:intersection", "--trials", "0"], "[study] trials"),
+        (["--run", "pretrained:intersection", "--trials", "0"], "--trials: must be"),
         (
             ["--run", "pretrained:intersection", "--planners", "GT,Oracle"],
             "unknown planner 'Oracle'",
@@ -31,11 +31,8 @@ def test_evaluate_errors_name_the_problem(argv, message, capsys, tmp_path):
     assert len(err.strip().splitlines()) == 1
 
 
-def test_evaluate_refuses_a_run_of_another_scenario(toy_run, tmp_path, capsys):
-    code = main(["evaluate", "--run", str(toy_run), "--out", str(tmp_path / "s"), "--quiet"])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert "'toy-line' run" in err and "intersection" in err
+# `evaluate` takes a run of any scenario: tests/evaluation/test_own_scenario.py runs the
+# README's `Line` through it.
 
 
 def test_evaluate_config_typo_suggests_the_key(tmp_path, capsys):

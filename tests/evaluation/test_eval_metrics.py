@@ -124,10 +124,22 @@ def test_trial_table_rejects_mismatch(make_batch, make_states):
         trial_table({"GT": gt, "R-MLE": short})
 
 
+def test_another_scenario_is_measured_by_its_default_hooks(make_batch):
+    """The highway has no study rule of its own: its hooks' defaults measure it (each
+    car's position is the first half of its `(p, v)` block, the ego's steering its
+    control's norm, one group "all")."""
+    highway = Highway()
+    states = [[(10.0, 5.0, 0.0, 6.0), (11.5, 6.0, 1.8, 6.0), (13.0, 4.0, 3.6, 6.0)]]
+    controls = [[(2.0, 0.5), (-1.0, 0.0)]]
+    m = trial_metrics(highway, make_batch(states, controls, [(5.0, 8.0)]))
+    assert m.min_distance == pytest.approx([9.4])  # the gaps 10, 9.7 and 9.4
+    assert m.steering == pytest.approx([2.0**2 + 1.0**2])  # the ego's |a| squared, summed
+    np.testing.assert_array_equal(m.group, ["all"])
+    assert adapter_for(highway).groups(make_batch(states, controls, [(5.0, 8.0)])) == ["all"]
+
+
 def test_custom_adapter_for_another_scenario(make_batch):
     highway = Highway()
-    with pytest.raises(TypeError, match="no study adapter for Highway"):
-        adapter_for(highway)
 
     class GapAdapter:
         def positions(self, states):

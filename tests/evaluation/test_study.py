@@ -20,6 +20,7 @@ jax.config.update("jax_enable_x64", True)
 import pytest  # noqa: E402
 from scipy.stats import binomtest  # noqa: E402
 
+import inverse_games.evaluation._chunk as _chunk  # noqa: E402
 import inverse_games.evaluation._study as _study  # noqa: E402
 from inverse_games.evaluation import (  # noqa: E402
     StudyConfig,
@@ -81,7 +82,7 @@ def reference(run, tmp_path_factory):
     spy = ChunkSpy()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(_study, "run_chunk", spy)
-        summary = run_study(run, out, CONFIG, progress=False)
+        summary = run_study(run, out, CONFIG, progress=False).summary
     assert spy.calls == [0, 1]
     return out, summary
 
@@ -120,7 +121,7 @@ def test_interrupted_study_resumes_to_the_same_table(run, reference, tmp_path, m
         finish_study(out)
 
     spy = _spy(monkeypatch)
-    summary = run_study(run, out, CONFIG, progress=False)
+    summary = run_study(run, out, CONFIG, progress=False).summary
     assert spy.calls == [1]  # chunk 0 was kept, not recomputed
     assert (out / "trials.csv").read_bytes() == (ref / "trials.csv").read_bytes()
     for name in ("chunk-00000.csv", "chunk-00001.csv"):
@@ -131,7 +132,7 @@ def test_interrupted_study_resumes_to_the_same_table(run, reference, tmp_path, m
     )
     # A finished study run again computes nothing and gives the same summary.
     spy = _spy(monkeypatch)
-    assert run_study(run, out, CONFIG, progress=False) == ref_summary
+    assert run_study(run, out, CONFIG, progress=False).summary == ref_summary
     assert spy.calls == []
 
 
@@ -236,7 +237,7 @@ def test_a_study_made_before_a_setting_existed_resumes_with_its_old_value(
     with pytest.raises(StudyError, match=r"merge_distance: 0\.0 -> 0\.1"):
         run_study(run, out, CONFIG, progress=False)
     old = StudyConfig(**{**BASE, "merge_distance": 0.0})
-    assert run_study(run, out, old, progress=False) == reference[1]
+    assert run_study(run, out, old, progress=False).summary == reference[1]
 
 
 def test_resuming_with_another_model_is_refused(run, reference, tmp_path, monkeypatch):
@@ -266,14 +267,8 @@ def test_finish_study_needs_a_study_folder(tmp_path):
         finish_study(tmp_path)
 
 
-def test_a_run_of_another_scenario_is_refused_naming_it(toy_run, tmp_path):
-    toy = load_run(toy_run)
-    out = tmp_path / "study"
-    with pytest.raises(StudyError) as err:
-        run_study(toy, out, CONFIG, progress=False)
-    message = str(err.value)
-    assert "'toy-line'" in message and "intersection" in message and str(toy_run) in message
-    assert not out.exists()  # refused before anything was written
+# A run of another scenario is studied with that scenario's hooks
+# (tests/evaluation/test_own_scenario.py: the README's `Line` through `evaluate`).
 
 
 def test_a_missing_run_folder_gives_a_clear_run_error(tmp_path):
@@ -415,7 +410,7 @@ def test_summary_with_collisions_matches_the_trial_table(reference, tmp_path):
         write_trials_csv(path, chunk)
         info["chunks"][index]["sha256"] = _sha256(path)
     (out / "study.json").write_text(json.dumps(info))
-    summary = finish_study(out)
+    summary = finish_study(out).summary
     assert _check_summary_against_csv(out) == 2
     assert sum(summary[g]["B-MAP"]["collisions"] for g in summary) == 2
 
@@ -440,7 +435,9 @@ def test_default_threshold_is_the_scenarios_reference_and_summary_names_it(refer
     settings.update(threshold="reference", collision_threshold=REFERENCE_THRESHOLD)
     info["threshold_source"] = words
     (out / "study.json").write_text(json.dumps(info))
-    summary = finish_study(out)
+    result = finish_study(out)
+    assert result.threshold == REFERENCE_THRESHOLD and result.threshold_source == words
+    summary = result.summary
     stats = [s for per in summary.values() for s in per.values()]
     assert all(s["threshold"] == REFERENCE_THRESHOLD for s in stats)
     assert all(s["threshold_source"] == words for s in stats)
@@ -450,15 +447,24 @@ def test_default_threshold_is_the_scenarios_reference_and_summary_names_it(refer
     # The study's own rule names its trials.
     own = json.loads((reference[0] / "summary.json").read_text())
     assert "this study's 3 trials" in next(iter(own.values()))["GT"]["threshold_source"]
+    # ... and says, with a warning, that so few GT trials make a noisy threshold.
+    assert "fewer than 100" in next(iter(own.values()))["GT"]["threshold_source"]
+    with pytest.warns(UserWarning, match="collision threshold .*fewer than 100"):
+        again = finish_study(_copy(reference, tmp_path / "again"))
+    group = again.groups[0]
+    assert again.rate(group, "GT") == 0.0
+    assert again.table() == (again.folder / "table.md").read_text()
+    with pytest.raises(KeyError, match="no planner 'X'"):
+        again.stats(group, "X")
     with pytest.raises(ConfigError, match="threshold: 'reference' or 'from-gt'"):
         StudyConfig(threshold="own")
 
 
 def test_chunks_run_gt_first_and_alternate_the_other_planners():
     names = ("GT", "B-PinE", "B-MAP", "R-MLE")
-    assert _study._planner_order(names, 0) == names
-    assert _study._planner_order(names, 3) == ("GT", "R-MLE", "B-MAP", "B-PinE")
-    assert _study._planner_order(("GT",), 1) == ("GT",)
+    assert _chunk._planner_order(names, 0) == names
+    assert _chunk._planner_order(names, 3) == ("GT", "R-MLE", "B-MAP", "B-PinE")
+    assert _chunk._planner_order(("GT",), 1) == ("GT",)
 
 
 # ---- one group, and planner names -----------------------------------------------------------
@@ -470,7 +476,9 @@ def test_group_study_screens_until_enough_and_runs_those_trials(run, tmp_path, m
     from inverse_games.evaluation import run_group_study
 
     config = StudyConfig(**{**BASE, "trials": 1})
-    summary = run_group_study(run, tmp_path / "g", config, group="S3", target=2, progress=False)
+    summary = run_group_study(
+        run, tmp_path / "g", config, group="S3", target=2, progress=False
+    ).summary
     screen = json.loads((tmp_path / "g" / "screen.json").read_text())
     rows = [
         r for f in sorted((tmp_path / "g" / "screen").glob("*.csv")) for r in read_trials_csv(f)
@@ -492,7 +500,9 @@ def test_group_study_screens_until_enough_and_runs_those_trials(run, tmp_path, m
     # Resumed: nothing is simulated again.
     monkeypatch.setattr(_group, "run_chunk", ChunkSpy(forbid=True))
     _spy(monkeypatch, forbid=True)
-    again = run_group_study(run, tmp_path / "g", config, group="S3", target=2, progress=False)
+    again = run_group_study(
+        run, tmp_path / "g", config, group="S3", target=2, progress=False
+    ).summary
     assert again == summary
 
 

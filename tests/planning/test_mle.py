@@ -142,9 +142,9 @@ def test_compacted_gradient_steps_match_the_reference_descent(toy, monkeypatch):
     descending, the steps run on a sub-batch (`_bucket`; its floor lowered so that the
     three toy episodes use it and the full batch's compilation is the other tests') and
     are scattered back. Every estimate and step count still equals the numpy descent's."""
-    from inverse_games.planning import _mle
+    from inverse_games.planning import _mle, _mle_descent
 
-    monkeypatch.setattr(_mle, "MIN_BUCKET", 1)
+    monkeypatch.setattr(_mle_descent, "MIN_BUCKET", 1)
     sizes = []
     real = _mle._compact_step
     monkeypatch.setattr(_mle, "_compact_step", lambda *a: sizes.append(a[-1]) or real(*a))

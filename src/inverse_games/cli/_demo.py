@@ -20,6 +20,9 @@ import time
 from pathlib import Path
 
 from .._io import atomic_path
+from ._stages import FAILED_SOLVES, announce
+
+MIN_TRAIN_EPISODES = 4  # the prior's two components from at least two episodes each
 
 _COLLISION = {
     "soft": "soft (the paper's penalty; the cars may come closer than d_min = 2 radii)",
@@ -45,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--train-epochs",
         type=int,
         default=1,
-        help="epochs of the short VAE training on the demo dataset (default 1; 0 skips it)",
+        help="the short training of a fresh VAE on the demo dataset, by the default method "
+        "(episodes: a single pass, so any number >= 1 trains once; default 1; 0 skips it)",
     )
     parser.add_argument(
         "--study-trials",
@@ -77,6 +81,13 @@ def run(args: argparse.Namespace) -> int:
     from ..scenarios import Intersection
     from ..viz import plot_equilibria
 
+    for flag, value in (
+        ("--episodes", args.episodes),
+        ("--train-epochs", args.train_epochs),
+        ("--study-trials", args.study_trials),
+    ):
+        if value < 0:  # before any work
+            raise ValueError(f"{flag} must be >= 0, got {value}")
     out = Path(args.out)
     config = Intersection(collision=args.collision)
     lo, hi = config.ego_start_range
@@ -92,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         f"{game.n_controls} controls, jax {jax.__version__} on {jax.default_backend()}"
     )
     print(f"  collision avoidance: {_COLLISION[config.collision]}")
+    announce("solving the game for both intents", compiling="the solver", seconds=10)
     t0 = time.perf_counter()
     solve(x0, jnp.asarray(config.goal_prior.means[0])).mcp.z.block_until_ready()
     print(f"  compiled the solver in {time.perf_counter() - t0:.1f} s")
@@ -148,16 +160,12 @@ def run(args: argparse.Namespace) -> int:
             json.dumps(dict(ego_y=ego_y, collision=config.collision, solves=summary), indent=2)
         )
     print(f"  wrote {png} and {out / 'summary.json'}")
-    if args.train_epochs < 0:
-        raise ValueError(f"--train-epochs must be >= 0, got {args.train_epochs}")
     if args.episodes > 0:
         _dataset_part(config, out, args.episodes)
         if config.collision == "soft":  # the pretrained model knows the paper's game
             _belief_part(config, out)
         if args.train_epochs > 0:
             _training_part(out, args.train_epochs)
-    if args.study_trials < 0:
-        raise ValueError(f"--study-trials must be >= 0, got {args.study_trials}")
     if args.study_trials > 0 and config.collision == "soft":
         from ._demo_planning import planning_part
 
@@ -177,9 +185,11 @@ def _dataset_part(config, out: Path, episodes: int) -> None:
     from ..viz import animate_episode, plot_episode, plot_goal_prior
 
     folder = out / "dataset"
-    print(
-        f"  simulating {episodes} receding-horizon episodes "
-        f"({config.episode_steps} steps each) into {folder}"
+    announce(
+        f"simulating {episodes} receding-horizon episodes ({config.episode_steps} steps "
+        f"each) into {folder}",
+        compiling="the batched solver",
+        seconds=30,
     )
     t0 = time.perf_counter()
     generate_dataset(config, folder, episodes=episodes, chunk=episodes, seed=0)
@@ -187,12 +197,18 @@ def _dataset_part(config, out: Path, episodes: int) -> None:
     s = data.summary()
     print(
         f"  dataset: {s['episodes']} episodes, {s['windows']} windows, "
-        f"{s['solve_failures']} failed solves, {time.perf_counter() - t0:.1f} s"
+        f"{s['solve_failures']} failed solves, {time.perf_counter() - t0:.1f} s\n"
+        f"    ({FAILED_SOLVES})"
     )
     eps = data.episodes("all")
     # Animate the first left-turn episode (the interesting one), replayed with its plans.
     left = [i for i in range(len(eps["truth"])) if eps["truth"][i][0] > 0]
     e = left[0] if left else 0
+    announce(
+        f"replaying episode {e} with both cars' plans and drawing it",
+        compiling="the replay",
+        seconds=20,
+    )
     x0, p = config.sample_episodes(episode_keys(0, 0, episodes))
     replay = simulate(config, x0, p, record_plans=True)
     gif = animate_episode(config, replay.states[e], replay.plans[e], p[e], out / "episode.gif")
@@ -218,6 +234,7 @@ def _belief_part(config, out: Path) -> None:
     from ..inference import load_windows, mode_mass, pretrained
     from ..viz import plot_learned_prior, plot_posterior_snapshots
 
+    announce("the pretrained belief's posterior along a left-turn episode")
     run = pretrained("intersection")
     data = load_dataset(out / "dataset")
     windows = load_windows(data, "all", skip_failed=False)
@@ -264,31 +281,48 @@ def _training_part(out: Path, epochs: int) -> None:
     import jax
 
     from ..data import load_dataset
-    from ..inference import TrainConfig, load_windows, train
-    from ..viz import plot_learning_curve
+    from ..inference import TrainConfig, load_run, train
+    from ._train import plot_prior
 
     data = load_dataset(out / "dataset")
-    # The paper's ELBO training: one epoch shows it in seconds ([train] method = "episodes",
-    # the default, replays every episode and takes minutes).
-    config = TrainConfig(method="elbo", epochs=epochs, val_windows=0)
-    n_train = len(load_windows(data, "train"))
-    if n_train < config.batch_size:
-        print(f"  (training skipped: {n_train} training windows, fewer than a batch)")
+    # The default training (`[train] method = "episodes"`) at demo sizes: the prior from
+    # the demo's training episodes, the encoder fitted on 40 episodes simulated from it
+    # for 300 steps (the defaults: 1000 and 6000); about a minute, half of it compiling.
+    # `epochs` is the ELBO's setting: the episodes method is one pass.
+    config = TrainConfig(epochs=epochs, simulated_episodes=40, encoder_steps=300)
+    n_train = data.n_episodes - len(data.manifest["val_episodes"])
+    if n_train < MIN_TRAIN_EPISODES:
+        print(
+            f"  (training skipped: {n_train} training episodes; the prior's fit needs at "
+            f"least {MIN_TRAIN_EPISODES})"
+        )
         return
     folder = out / "vae-run"
     if (folder / "run.json").is_file():  # a previous demo's run: start afresh
         import shutil
 
         shutil.rmtree(folder)
-    print(f"  training a structured VAE on the demo dataset ({epochs} epoch(s)) into {folder}")
+    announce(
+        f"training a fresh structured VAE by the default method (episodes) into {folder}: "
+        f"each of the {n_train} training episodes' goals fitted to its closed-loop replay, "
+        f"the prior from them, then the encoder on {config.simulated_episodes} episodes "
+        f"simulated from that prior",
+        compiling="the replay's fit",
+        seconds=30,
+    )
     t0 = time.perf_counter()
-    # One device: a few steps are all compilation, and the sharded program compiles longer
-    # (measured 85 s against 60 s for one epoch, the same numbers); `train` shards longer runs.
-    run = train(data, folder, train_config=config, epochs=epochs, devices=jax.local_devices()[:1])
-    png = plot_learning_curve(run["history"], folder / "learning_curve.png")
-    last = run["history"][-1]
+    # One device: at these sizes the work is mostly compilation, and a program sharded
+    # over the cores compiles longer; `train` shards longer runs.
+    train(data, folder, train_config=config, devices=jax.local_devices()[:1])
+    run = load_run(folder)
+    png = folder / "prior.png"
+    plot_prior(run, png)
+    last = run.history[-1]
     print(
-        f"  trained {last['epoch']} epoch(s) in {time.perf_counter() - t0:.1f} s (with "
-        f"compilation): validation -ELBO {last['val_loss']:.2f}, failed solves "
-        f"{100 * last['train_failed_fraction']:.1f}%; wrote {png}"
+        f"  trained in {time.perf_counter() - t0:.1f} s (with compilation): prior from "
+        f"{last['episodes_used']} of {last['episodes_fitted']} training episodes, encoder "
+        f"fitted on {last['simulated_windows']} simulated windows (held-out -log q "
+        f"{last['val_loss']:.2f}); {100 * last['simulated_converged']:.1f}% of the "
+        f"simulated windows' solves converged (the others are left out of the fit); "
+        f"wrote {png}"
     )

@@ -14,6 +14,8 @@ import importlib.util
 import time
 from pathlib import Path
 
+from ._stages import announce
+
 SEED = 20261221  # new opponents: not the model's training or validation episodes
 OPPONENTS = 6
 
@@ -50,6 +52,12 @@ def camera_part(out: Path, opponents: int = OPPONENTS) -> dict | None:
     from ..planning import CameraPerception
     from ..viz import plot_multimodal_posterior
 
+    announce(
+        f"camera: {opponents} new opponents drawn at their first step, read by the "
+        "pretrained colour model",
+        compiling="the EfficientNet backbone",
+        seconds=10,
+    )
     run = pretrained("intersection-colour")
     scenario, model = run.scenario, run.model
     camera = CameraPerception.from_model(scenario, model)

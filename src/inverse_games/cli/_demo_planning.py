@@ -6,6 +6,8 @@ import dataclasses
 import time
 from pathlib import Path
 
+from ._stages import announce
+
 DEMO_STEPS = 60  # enough for the cars to meet and part (they cross around step 35-45)
 SNAPSHOT_STEPS = (16, 26, 36, 46)
 
@@ -20,8 +22,7 @@ def planning_part(
     import numpy as np
 
     from ..data import episode_keys
-    from ..evaluation import StudyConfig, make_planners, run_study, trial_inputs
-    from ..evaluation._groups import turns_left
+    from ..evaluation import StudyConfig, make_planners, run_study, trial_inputs, turns_left
     from ..games import solve_games
     from ..inference import pretrained
     from ..planning import flat_params
@@ -34,12 +35,15 @@ def planning_part(
     if planners is not None:
         config = dataclasses.replace(config, planners=tuple(planners))
     folder = out / "study"
-    print(
-        f"  planning study: {trials} trials x {len(config.run_planners)} planners "
-        f"({steps} steps each) with the pretrained VAE into {folder}"
+    announce(
+        f"planning study: {trials} trials x {len(config.run_planners)} planners "
+        f"({steps} steps each) with the pretrained VAE into {folder}; the bar counts "
+        "simulation steps, planner after planner, and each planner compiles its solver on "
+        "its first step, so the bar's rate and time left settle only after the last "
+        "planner's first step",
     )
     t0 = time.perf_counter()
-    summary = run_study(run, folder, config, progress=False)
+    summary = run_study(run, folder, config, progress=True).summary
     head, table = (folder / "table.md").read_text().split("\n\n")[:2]
     print(f"  {head}\n{table}")  # the header names the threshold and where it comes from
     if "S1" not in summary:  # the rare group the belief matters most in: say it is absent
@@ -53,6 +57,12 @@ def planning_part(
     x0, params = trial_inputs(scenario, config.seed, 0, trials)
     left = np.nonzero(np.asarray(turns_left(scenario, params)))[0]
     e = int(left[0]) if left.size else 0
+    announce(
+        f"B-PinE along trial {e} again, with its hypotheses and branches at steps "
+        f"{[t for t in SNAPSHOT_STEPS if t < steps]}",
+        compiling="its recording",
+        seconds=20,
+    )
     planner = make_planners(scenario, run.model, config)["B-PinE"]
     keys = episode_keys(config.seed + 1, 0, trials)  # the study's own draws
     batch = simulate(

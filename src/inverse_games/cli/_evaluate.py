@@ -8,7 +8,8 @@ import math
 import os
 from pathlib import Path
 
-PRETRAINED_PREFIX = "pretrained:"
+from ._options import apply_flags, read_config
+from ._runs import RUN_HELP, open_run
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,8 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--run",
         dest="run_dir",
         required=True,
-        help="trained run folder (`inverse-games train`), or pretrained:intersection for the "
-        "model shipped with the package",
+        metavar="RUN",
+        help=RUN_HELP,
     )
     parser.add_argument(
         "--out", default="study", help="study folder (created; resumed if it holds a study)"
@@ -41,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(exact belief), or B-PinE variants such as B-PinE+paper, B-PinE+divergence+hedge "
         "(options: paper, divergence, horizon, hedge, risk, nomerge, medoid, mean, "
         "observed, tracked, camera); "
+        "a planner with other settings is a [[study.planner]] table in --config; "
         "GT always runs",
     )
     parser.add_argument(
@@ -101,15 +103,6 @@ def _threshold(text: str) -> dict:
     return {"collision_threshold": value}
 
 
-def load_belief_run(spec: str):
-    """A run folder, or `pretrained:<name>`."""
-    from ..inference import load_run, pretrained
-
-    if spec.startswith(PRETRAINED_PREFIX):
-        return pretrained(spec[len(PRETRAINED_PREFIX) :])
-    return load_run(spec)
-
-
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -125,14 +118,19 @@ def run(args: argparse.Namespace) -> int:
     planners = None
     if args.planners is not None:
         planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
-    config = load_study_config(
-        args.config,
-        trials=args.trials,
-        seed=args.seed,
-        chunk=args.chunk,
-        steps=args.steps,
-        planners=planners,
-        tracking=True if args.tracking else None,
+    # The file's errors name the file, the flags' errors the flag.
+    config = read_config(load_study_config, args.config)
+    config = apply_flags(
+        config,
+        "study",
+        {
+            "trials": ("--trials", args.trials),
+            "seed": ("--seed", args.seed),
+            "chunk": ("--chunk", args.chunk),
+            "steps": ("--steps", args.steps),
+            "planners": ("--planners", planners),
+            "tracking": ("--tracking", True if args.tracking else None),
+        },
     )
     if args.threshold is not None:
         config = dataclasses.replace(config, **_threshold(args.threshold))
@@ -140,16 +138,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--group must be S1, S2 or S3, got {args.group!r}")
     if args.group_trials < 1:
         raise ValueError(f"--group-trials must be >= 1, got {args.group_trials}")
-    belief = load_belief_run(args.run_dir)
+    belief = open_run(args.run_dir)
     if (out / "study.json").is_file() or (out / "screen.json").is_file():
         print(f"resuming the study in {out}")
     kw = dict(workers=workers, ray_address=args.ray_address, progress=not args.quiet)
     if args.group is None:
-        summary = run_study(belief, out, config, **kw)
+        summary = run_study(belief, out, config, **kw).summary
     else:
         summary = run_group_study(
             belief, out, config, group=args.group, target=args.group_trials, **kw
-        )
+        ).summary
         out = out / "study"
     print((out / "table.md").read_text())
     n = sum(per["GT"]["trials"] for per in summary.values() if "GT" in per)

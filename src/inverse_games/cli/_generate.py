@@ -113,12 +113,7 @@ def _check(args: argparse.Namespace) -> None:
                 "--ray-address needs Ray, which is not installed here: "
                 "pip install 'inverse-games[ray]'"
             )
-    if args.frame_size is not None and not args.frames:
-        raise ValueError("--frame-size is a setting of --frames; add --frames")
-    if args.frames and args.frame_size is not None and not 16 <= args.frame_size <= 1024:
-        raise ValueError(f"--frame-size must lie in 16..1024 pixels, got {args.frame_size}")
-    if args.frames and importlib.util.find_spec("pygame") is None:
-        raise ValueError("--frames needs pygame-ce: pip install 'inverse-games[render]'")
+    _check_frames(args)
     if args.cue != "none" and args.scenario != "intersection":
         raise ValueError(f"--cue is an option of the intersection, not of {args.scenario!r}")
     out = Path(args.out)
@@ -131,6 +126,22 @@ def _check(args: argparse.Namespace) -> None:
             if not parent.is_dir():
                 raise ValueError(f"--out {out}: {parent} is not a folder")
             break
+
+
+def _check_frames(args: argparse.Namespace) -> None:
+    """`--frames` and `--frame-size`, before anything is simulated (the frames are drawn
+    after the shards: a scenario without a renderer would fail only then)."""
+    if args.frame_size is not None and not args.frames:
+        raise ValueError("--frame-size is a setting of --frames; add --frames")
+    if not args.frames:
+        return
+    if args.frame_size is not None and not 16 <= args.frame_size <= 1024:
+        raise ValueError(f"--frame-size must lie in 16..1024 pixels, got {args.frame_size}")
+    from ..data._frames import require_renderer
+
+    require_renderer(SCENARIOS[args.scenario]())
+    if importlib.util.find_spec("pygame") is None:
+        raise ValueError("--frames needs pygame-ce: pip install 'inverse-games[render]'")
 
 
 def run(args: argparse.Namespace) -> int:

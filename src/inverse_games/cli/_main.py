@@ -9,6 +9,7 @@ from .._compile_cache import ENV, disable_compile_cache, enable_compile_cache
 from .._devices import use_all_cores
 from .._parallel import TaskError
 from . import _demo, _evaluate, _generate, _posterior, _refit, _show, _train
+from ._options import SuggestingParser
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -16,7 +17,8 @@ def _parser() -> argparse.ArgumentParser:
         prog="inverse-games",
         description="Bayesian inverse games: solve, learn and plan with game-theoretic models.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    # Every command's parser suggests the closest flag for a misspelt one.
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=SuggestingParser)
     # Every command takes the cache options (after its name, like its other options).
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument(

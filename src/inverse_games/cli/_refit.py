@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from ._runs import RUN_HELP, open_run, writable_run
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -12,7 +13,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="run_dir",
         metavar="RUN",
         required=True,
-        help="run folder (`inverse-games train`)",
+        help=RUN_HELP,
+    )
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="refit a copy of RUN in this folder, made on the first call (needed for "
+        "pretrained:NAME, which is not rewritten; default: RUN itself, in place)",
     )
     parser.add_argument(
         "--data", required=True, help="dataset folder of the run's scenario (its training split)"
@@ -32,21 +39,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    for flag, value, low in (("--rounds", args.rounds, 1), ("--steps", args.steps, 1)):
+        if value < low:
+            raise ValueError(f"{flag} must be >= {low}, got {value}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     import jax
 
     jax.config.update("jax_enable_x64", True)
     from ..inference import load_run, refit_run
     from ._train import plot_prior
 
+    if args.out is not None:  # a copy is made: not of a run that refit refuses
+        method = open_run(args.run_dir).train_config.method
+        if method == "episodes":
+            raise ValueError(
+                f"--run {args.run_dir}: trained by episodes, whose prior is deconvolved "
+                "from whole episodes; refit (EM over single windows) refits runs trained "
+                "by the ELBO ([train] method = 'elbo')"
+            )
+    out = writable_run(args.run_dir, args.out)
     info = refit_run(
-        args.run_dir,
+        out,
         args.data,
         rounds=args.rounds,
         steps=args.steps,
         seed=args.seed,
         progress=not args.quiet,
-    )
-    out = Path(args.run_dir)
+    ).info
     plot_prior(load_run(out), out / "prior.png")
     rounds = info["refit"]["rounds"]
     print(

@@ -1,4 +1,6 @@
-"""`inverse-games show DIR`: print a dataset's manifest and draw it."""
+"""`inverse-games show DIR`: print a dataset's manifest and draw it (an episode, the
+prior's samples, a strip of the episode's camera frames if it has frames, and an
+animation)."""
 
 from __future__ import annotations
 
@@ -18,13 +20,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+FRAME_STRIP = 5  # camera frames drawn of the episode, evenly spaced from first to last
+
+
+def _frame_strip(data, e: int, plots: Path) -> Path:
+    """The strip of a few camera frames of episode `e` (a dataset with frames)."""
+    import numpy as np
+
+    from ..data import load_frames
+    from ..viz import plot_frames
+
+    entry = next(s for s in data.manifest["shards"] if s["episodes"][0] <= e < s["episodes"][1])
+    # Only the episode's shard is read: a shard's frames file holds every state's frame.
+    frames = load_frames(data.folder, entry, data.manifest)["frames"][e - entry["episodes"][0]]
+    steps = np.unique(np.linspace(0, len(frames) - 1, FRAME_STRIP).round().astype(int))
+    info = data.manifest["frames"]
+    return plot_frames(
+        frames[steps],
+        steps,
+        plots / f"frames_{e}.png",
+        dt=data.scenario.dt,
+        title=f"{data.scenario.name}: episode {e}, camera frames "
+        f"({info['size']} px, cue {info['cue']})",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from ..data import episode_keys, load_dataset
+    from ..data import DatasetError, episode_keys, load_dataset
     from ..simulation import simulate
     from ..viz import animate_episode, plot_episode, plot_goal_prior
 
@@ -50,6 +77,11 @@ def run(args: argparse.Namespace) -> int:
         ),
         plot_goal_prior(scenario, episodes["truth"], plots / "prior_samples.png"),
     ]
+    if data.manifest.get("frames"):
+        try:
+            written.append(_frame_strip(data, e, plots))
+        except DatasetError as err:  # a missing or damaged frames file: say so, draw the rest
+            print(f"  note: no frames drawn: {err}")
     if not args.no_animation:
         m = data.manifest
         x0, p = scenario.sample_episodes(episode_keys(m["seed"], e, e + 1))

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._options import read_config
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="dataset folder (`inverse-games generate`)")
@@ -90,6 +92,31 @@ def _modalities(text: str) -> set[str]:
     return names
 
 
+def _check_image_inputs(args, train_config, out: Path) -> None:
+    """What `--modalities image,...` needs, checked before any training (which takes
+    minutes): a dataset with frames, and a run trained by episodes."""
+    from ..data import load_dataset
+    from ..inference import TrainConfig
+
+    if not load_dataset(args.data).manifest.get("frames"):
+        raise ValueError(
+            f"--modalities image: {args.data} has no frames; add them with the same "
+            "`inverse-games generate ... --frames` command"
+        )
+    if train_config is not None:
+        method = train_config.method
+    elif (out / "run.json").is_file():  # a resumed run keeps its own configuration
+        info = json.loads((out / "run.json").read_text())
+        method = info.get("config", {}).get("train", {}).get("method")
+    else:
+        method = TrainConfig().method
+    if method != "episodes":
+        raise ValueError(
+            f"--modalities image needs a run trained by episodes ([train] method = "
+            f"'episodes', the default), got method {method!r}"
+        )
+
+
 def _image_stage(args, out: Path) -> None:
     """Cache the frames' features (once) and fit the image path of the run's belief."""
     from ..data import add_features, load_dataset
@@ -121,10 +148,14 @@ def _image_stage(args, out: Path) -> None:
     key = add_features(args.data, network, progress=not args.quiet)
     entry = train_multimodal(
         load_dataset(args.data), out, backbone=key, config=config, progress=not args.quiet
-    )
+    ).multimodal
+    from ..viz import plot_image_fit
+
+    png = plot_image_fit(entry, out / "image_path.png")
     print(
         f"{out}: image path ({args.fusion}) fitted on {entry['train_windows']} windows with "
-        f"{key} features, {entry['wall_s'] / 60:.1f} min"
+        f"{key} features, {entry['wall_s'] / 60:.1f} min (best held-out loss at step "
+        f"{entry['best_step']}); {png.name}"
     )
 
 
@@ -147,9 +178,9 @@ def run(args: argparse.Namespace) -> int:
 
     model_config = train_config = None
     if args.config is not None:
-        model_config, train_config = load_config(args.config)
-    if "image" in modalities and train_config is not None and train_config.method != "episodes":
-        raise ValueError("--modalities image needs [train] method = 'episodes' (the default)")
+        model_config, train_config = read_config(load_config, args.config)
+    if "image" in modalities:
+        _check_image_inputs(args, train_config, out)
     resumed = (out / "run.json").is_file()
     if "image" in modalities and resumed and "model" in json.loads((out / "run.json").read_text()):
         # The trajectory model is there: only the image path is (re)fitted.
@@ -165,7 +196,8 @@ def run(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         progress=not args.quiet,
         on_epoch=_plots,
-    )
+        devices=jax.local_devices(),  # one per core (`use_all_cores` ran in `main`)
+    ).info
     run = load_run(out)
     plot_prior(run, out / "prior.png")
     last = info["history"][-1]
@@ -188,6 +220,8 @@ def _report_elbo(out, run, info, last) -> int:
     print(
         f"{out}: {last['epoch']} epochs, validation -ELBO {last['val_loss']:.3f} (best at "
         f"epoch {run.best_epoch}), failed solves {100 * last['train_failed_fraction']:.2f}% "
-        f"(train), {info['wall_s'] / 60:.1f} min of training; learning_curve.png, prior.png"
+        f"(training windows whose game the solver did not solve to tolerance: left out of "
+        f"the step's loss), {info['wall_s'] / 60:.1f} min of training; learning_curve.png, "
+        "prior.png"
     )
     return 0

@@ -76,10 +76,18 @@ def cue_of(scenario) -> str:
     return str(getattr(scenario, "cue", "none"))
 
 
+def require_renderer(scenario) -> None:
+    """Refuse a scenario that has no renderer, before any work is done for its frames."""
+    if scenario.name != "intersection":
+        raise DatasetError(
+            f"frames: no renderer for the {scenario.name!r} scenario yet (frames are drawn "
+            "for the intersection only)"
+        )
+
+
 def render_shard_frames(scenario, config: FrameConfig, seed: int, arrays: dict) -> dict:
     """The frames of one shard's episodes (`arrays` as `load_shard` returns them)."""
-    if scenario.name != "intersection":
-        raise DatasetError(f"frames: no renderer for the {scenario.name!r} scenario yet")
+    require_renderer(scenario)
     cue = cue_of(scenario)
     if cue not in CUES:
         raise DatasetError(f"frames: unknown intent cue {cue!r}")
@@ -180,6 +188,7 @@ def add_frames(
     if not manifest["complete"]:
         raise DatasetError(f"{folder}: incomplete dataset; finish its generation first")
     scenario = scenario_from_config(manifest["scenario"])
+    require_renderer(scenario)
     settings = {"renderer": "intersection-pygame", "cue": cue_of(scenario), **config.to_dict()}
     info = manifest.get("frames") or {**settings, "files": {}}
     old = {k: v for k, v in info.items() if k != "files"}

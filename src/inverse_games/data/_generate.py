@@ -21,13 +21,10 @@ from ._format import (
     shard_name,
     write_manifest,
 )
-from ._frames import FrameConfig, add_frames
+from ._frames import FrameConfig, add_frames, require_renderer
 from ._scenario import same_scenario, scenario_config
-from ._shards import (
-    _remove_stale_temporaries,
-    _simulate_shard,
-)
-from ._workers import generate_parallel, generate_ray
+from ._shards import _remove_stale_temporaries
+from ._workers import generate_chunks
 
 # Settings that define a dataset: a resumed run must match all of them.
 _SETTINGS = (
@@ -140,6 +137,8 @@ def generate_dataset(
         raise ValueError(f"workers must be >= 1, got {workers}")
     if ray_address is not None:
         require_ray()  # before anything is written
+    if frames is not None:
+        require_renderer(scenario)  # not after the simulation, when the frames start
     if not 0 <= val_fraction < 1:
         raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction}")
     if observation_noise is None:
@@ -226,14 +225,10 @@ def generate_dataset(
         write_manifest(out, manifest)
 
     try:
-        if ray_address is not None:
-            generate_ray(scenario, settings, out, todo, workers, ray_address, bar, record)
-        elif workers > 1 and len(todo) > 1:
-            generate_parallel(scenario, settings, out, todo, min(workers, len(todo)), bar, record)
-        else:
-            for index, start, stop in todo:
-                step = (lambda *_: bar.update(1)) if bar else None
-                record(_simulate_shard(scenario, settings, out, index, start, stop, step))
+        generate_chunks(
+            scenario, settings, out, todo, workers=workers, address=ray_address, bar=bar,
+            record=record,
+        )  # fmt: skip
     finally:
         if bar:
             bar.close()

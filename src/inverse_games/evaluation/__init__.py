@@ -4,9 +4,11 @@ with Partial-State-Only Observations", Monte Carlo evaluation).
 From simulated episodes to the paper's numbers:
 
 1. `trial_metrics(scenario, batch)` per planner: minimum inter-agent distance, the ego's
-   realised game cost, steering effort, solve failures and the trial group (S1/S2/S3 by
-   `intersection_groups`: who passes the paths' crossing first, assigned from each
-   trial's ground-truth run).
+   realised game cost, steering effort, solve failures and the trial group, assigned
+   from each trial's ground-truth run by the scenario's hooks (`AbstractScenario.
+   agent_positions`, `ego_steering`, `trial_groups`; the intersection's S1/S2/S3 by
+   `intersection_groups`: who passes the paths' crossing first; one group `"all"` by
+   default).
 2. `trial_table({planner: metrics})`: one row per (trial, planner) with the costs
    relative to the same trial's GT run and the collision flag;
    `write_trials_csv` / `read_trials_csv` store it.
@@ -25,10 +27,7 @@ Example::
     plot_study(rows, summary, "figures")
 """
 
-from ._config import StudyConfig, load_study_config, study_config_from_dict
-from ._csv import read_trials_csv, write_trials_csv
-from ._group import run_group_study, screen_trials
-from ._groups import (
+from ..scenarios import (  # the intersection's trial groups, re-exported
     GROUPS,
     box_entry_times,
     conflict_entry_times,
@@ -36,6 +35,9 @@ from ._groups import (
     path_crossing_times,
     turns_left,
 )
+from ._config import StudyConfig, load_study_config, study_config_from_dict
+from ._csv import read_trials_csv, write_trials_csv
+from ._group import run_group_study, screen_trials
 from ._metrics import (
     IntersectionAdapter,
     StudyAdapter,
@@ -44,8 +46,17 @@ from ._metrics import (
     ego_realised_cost,
     trial_metrics,
 )
+from ._planner_config import (
+    FAMILIES,
+    PLANNER_PRESETS,
+    PlannerConfig,
+    planner_from_table,
+    planner_preset,
+    register_planner_preset,
+)
 from ._planners import make_planner, make_planners, parse_planner
 from ._plots import plot_group, plot_study
+from ._result import ScreeningResult, StudyResult
 from ._stats import percentile, wilson_interval
 from ._study import StudyError, finish_study, run_chunk, run_study, trial_inputs, trial_keys
 from ._summary import Summary, markdown_table, summarise
@@ -54,11 +65,19 @@ from ._table import COLUMN_TYPES, PLANNERS, TRIAL_COLUMNS, collision_threshold, 
 __all__ = [
     "StudyConfig",
     "StudyError",
+    "StudyResult",
+    "ScreeningResult",
     "finish_study",
     "load_study_config",
     "make_planner",
     "make_planners",
     "parse_planner",
+    "FAMILIES",
+    "PLANNER_PRESETS",
+    "PlannerConfig",
+    "planner_from_table",
+    "planner_preset",
+    "register_planner_preset",
     "trial_keys",
     "run_chunk",
     "run_study",

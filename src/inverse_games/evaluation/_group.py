@@ -24,28 +24,23 @@ can differ in a few borderline trials (counted in `group.json`).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 from pathlib import Path
 
-from .._io import atomic_path
+from .._io import sha256_file, write_json
 from .._parallel import run_tasks
 from ._config import StudyConfig
 from ._csv import read_trials_csv, write_trials_csv
+from ._result import ScreeningResult, StudyResult
 from ._study import StudyError, _from_dict, require_float64, run_chunk, run_study
 
 SCREEN_FILE = "screen.json"
 ROUND = 8  # screening chunks per worker and round
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _write_json(path: Path, data) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=1) + "\n")
+    write_json(path, data, sort_keys=False)
 
 
 def _screen_task(scenario, config_dict, index):
@@ -65,13 +60,13 @@ def screen_trials(
     workers: int = 1,
     ray_address: str | None = None,
     progress: bool = True,
-) -> dict:
+) -> ScreeningResult:
     """Run GT on trials `0, 1, 2, ...` in chunks of `chunk` (`workers` chunks at a time)
     until `target` of them fall in `group`; resumable (finished chunks are kept in
     `out/screen/`, checked by checksum; a screening done for a larger target serves a
-    smaller one). Returns `{"group", "trial_ids" (the first `target` trials of the
-    group, in order), "screened" (trials run), "threshold" (the smallest GT minimum
-    distance of all of them)}`; `StudyError` if `max_trials` do not hold enough."""
+    smaller one). Returns a `ScreeningResult` (the first `target` trials of the group, the
+    trials run, the smallest GT minimum distance of all of them); `StudyError` if
+    `max_trials` do not hold enough."""
     require_float64()
     out = Path(out)
     (out / "screen").mkdir(parents=True, exist_ok=True)
@@ -92,7 +87,7 @@ def screen_trials(
     rows_of: dict[int, list[dict]] = {}
     for key, entry in info["chunks"].items():
         file = out / entry["file"]
-        if file.is_file() and _sha256(file) == entry["sha256"]:
+        if file.is_file() and sha256_file(file) == entry["sha256"]:
             rows_of[int(key)] = read_trials_csv(file)
     info["chunks"] = {k: v for k, v in info["chunks"].items() if int(k) in rows_of}
 
@@ -109,7 +104,10 @@ def screen_trials(
         file = out / "screen" / f"chunk-{index:05d}.csv"
         write_trials_csv(file, result["rows"])
         rows_of[index] = result["rows"]
-        info["chunks"][str(index)] = {"file": str(file.relative_to(out)), "sha256": _sha256(file)}
+        info["chunks"][str(index)] = {
+            "file": str(file.relative_to(out)),
+            "sha256": sha256_file(file),
+        }
         _write_json(path, info)
         if bar is not None:
             bar.update(1)
@@ -143,13 +141,10 @@ def screen_trials(
     finally:
         bar.close()
     gt = [r for c in sorted(rows_of) for r in rows_of[c] if r["planner"] == "GT"]
-    result = {
-        "group": group,
-        "trial_ids": found()[:target],
-        "screened": len(gt),
-        "threshold": min(float(r["min_distance"]) for r in gt),
-    }
-    info["found"] = {k: v for k, v in result.items() if k != "trial_ids"}
+    result = ScreeningResult(
+        group, tuple(found()[:target]), len(gt), min(float(r["min_distance"]) for r in gt)
+    )
+    info["found"] = {"group": group, "screened": result.screened, "threshold": result.threshold}
     _write_json(path, info)
     return result
 
@@ -176,12 +171,12 @@ def run_group_study(
     workers: int = 1,
     ray_address: str | None = None,
     progress: bool = True,
-) -> dict:
+) -> StudyResult:
     """The study of `run`'s belief on `target` trials of `group` (module docstring):
     screening, then every planner of `config` on the chosen trials. `config.trials` and
-    `trial_ids` are set here. Returns `run_study`'s summary (with the paired
-    comparisons against B-PinE), restricted to nothing: trials whose new GT run is in
-    another group keep their group."""
+    `trial_ids` are set here. Returns `run_study`'s result (with the paired comparisons
+    against B-PinE), restricted to nothing: trials whose new GT run is in another group
+    keep their group."""
     config = StudyConfig() if config is None else config
     out = Path(out)
     screened = screen_trials(
@@ -196,12 +191,12 @@ def run_group_study(
         ray_address=ray_address,
         progress=progress,
     )
-    ids = tuple(screened["trial_ids"])
+    ids = screened.trial_ids
     chosen = dataclasses.replace(
-        config, trials=len(ids), trial_ids=ids, collision_threshold=screened["threshold"]
+        config, trials=len(ids), trial_ids=ids, collision_threshold=screened.threshold
     )
-    source = f"the smallest GT minimum distance of all {screened['screened']} screened trials"
-    summary = run_study(
+    source = f"the smallest GT minimum distance of all {screened.screened} screened trials"
+    result = run_study(
         run,
         out / "study",
         chosen,
@@ -216,6 +211,7 @@ def run_group_study(
     )
     _write_json(
         out / "group.json",
-        {**{k: v for k, v in screened.items()}, "regrouped": moved, "config": chosen.to_dict()},
-    )
-    return summary
+        {**dataclasses.asdict(screened), "trial_ids": list(ids), "regrouped": moved,
+         "config": chosen.to_dict()},
+    )  # fmt: skip
+    return result

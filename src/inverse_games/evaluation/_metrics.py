@@ -4,9 +4,10 @@
 arrays `(E,)`: the minimum inter-agent distance (safety), the ego's realised game cost
 (efficiency), the steering effort (comfort), solve-failure counts and the trial group.
 The scenario-specific parts (where the cars' positions are in the state, which control
-is the steering angle, how trials are grouped) live behind `StudyAdapter`;
-`IntersectionAdapter` implements it for the paper's intersection, and `adapter_for`
-picks it for a scenario.
+is the steering angle, how trials are grouped) live behind `StudyAdapter`. By default
+they are the scenario's own hooks (`AbstractScenario.agent_positions`, `ego_steering`,
+`trial_groups`, `ScenarioAdapter`), so any scenario runs through the study;
+`IntersectionAdapter` adds the intersection's other grouping rule.
 """
 
 from __future__ import annotations
@@ -19,9 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float, Int
 
-from ..scenarios import AbstractScenario, Intersection
+from ..scenarios import AbstractScenario, Intersection, intersection_groups
 from ..simulation import EpisodeBatch
-from ._groups import intersection_groups
 
 
 @runtime_checkable
@@ -41,6 +41,23 @@ class StudyAdapter(Protocol):
     def groups(self, batch: EpisodeBatch) -> np.ndarray:
         """`(E,)` group labels (strings) of the episodes of a ground-truth run."""
         ...
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioAdapter:
+    """`StudyAdapter` of any scenario: its own hooks (`AbstractScenario.agent_positions`,
+    `ego_steering`, `trial_groups`)."""
+
+    scenario: AbstractScenario
+
+    def positions(self, states):
+        return self.scenario.agent_positions(states)
+
+    def steering(self, controls):
+        return self.scenario.ego_steering(controls)
+
+    def groups(self, batch):
+        return self.scenario.trial_groups(batch)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,14 +81,11 @@ class IntersectionAdapter:
 
 
 def adapter_for(scenario: AbstractScenario) -> StudyAdapter:
-    """The built-in `StudyAdapter` of `scenario` (only `Intersection` has one; pass your
-    own `adapter=` to `trial_metrics` for another scenario)."""
-    if isinstance(scenario, Intersection):
-        return IntersectionAdapter(scenario)
-    raise TypeError(
-        f"no study adapter for {type(scenario).__name__}: pass adapter= (a StudyAdapter "
-        "saying where the positions and the steering control are and how to group trials)"
-    )
+    """The `StudyAdapter` of `scenario`: its own hooks (`ScenarioAdapter`). Pass another
+    `adapter=` to `trial_metrics` to measure or group otherwise."""
+    if not isinstance(scenario, AbstractScenario):
+        raise TypeError(f"adapter_for: {scenario!r} is not an AbstractScenario")
+    return ScenarioAdapter(scenario)
 
 
 @dataclasses.dataclass(frozen=True)

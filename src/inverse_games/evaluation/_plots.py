@@ -46,6 +46,9 @@ def _save(fig, path: Path) -> Path:
 
 
 FEW = 10  # a group with fewer trials than this shows its trials as points too
+# The trials beyond the whiskers: matplotlib's default hollow circles, named so that the
+# legend entry draws the same mark.
+FLIERS = {"marker": "o", "ms": 3, "markerfacecolor": "none", "markeredgecolor": "k"}
 
 
 def plot_group(
@@ -69,7 +72,7 @@ def plot_group(
             continue
         shown, data = [shown[i] for i in keep], [data[i] for i in keep]
         pos = np.arange(1, len(shown) + 1)
-        ax.boxplot(data, positions=pos, whis=(5, 95), widths=0.6, flierprops={"ms": 3})
+        boxes = ax.boxplot(data, positions=pos, whis=(5, 95), widths=0.6, flierprops=FLIERS)
         for x, d in zip(pos, data, strict=True):
             if d.size < FEW:  # a box of a few trials hides them: draw every trial too
                 jitter = np.linspace(-0.15, 0.15, d.size) if d.size > 1 else np.zeros(1)
@@ -80,6 +83,8 @@ def plot_group(
             if np.isfinite(mark):
                 ax.hlines(mark, x - 0.4, x + 0.4, colors="C3", linestyles="--", lw=1.2)
         ax.plot([], [], "--", color="C3", lw=1.2, label=f"{q}th percentile")
+        if any(len(f.get_xdata()) for f in boxes["fliers"]):  # the hollow circles
+            ax.plot([], [], ls="", **FLIERS, label="trials beyond the whiskers")
         if column == "min_distance":
             ax.axhline(
                 threshold, color="k", lw=1, ls=":", label=f"collision threshold {threshold:.3g}"

@@ -22,32 +22,28 @@ study resumes: finished chunk files are verified by checksum and kept.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import time
-from collections.abc import Callable
+import warnings
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
 from .._compile_cache import enable_compile_cache
-from .._io import atomic_path
-from .._parallel import report_progress, run_tasks
+from .._io import atomic_path, sha256_file, write_json
+from .._parallel import run_tasks
 from .._progress import progress_bar
-from ..data import episode_keys, same_scenario, scenario_config
+from ..data import same_scenario, scenario_config
 from ..inference import TrainedRun
-from ..scenarios import AbstractScenario
-from ..simulation import PIDTracking, simulate
+from ._chunk import run_chunk, trial_inputs, trial_keys  # noqa: F401
 from ._config import StudyConfig
 from ._csv import read_trials_csv, write_trials_csv
-from ._metrics import adapter_for, trial_metrics
 from ._planners import make_planners
 from ._plots import plot_study
+from ._result import MIN_OWN_GT_TRIALS, StudyResult
 from ._summary import markdown_table, summarise
-from ._table import collision_threshold, trial_table
+from ._table import collision_threshold
 
 STUDY_FILE = "study.json"
 # Settings added later, with the values studies made before them had.
@@ -64,81 +60,6 @@ class StudyError(ValueError):
     """A study folder that cannot be used (another configuration, a corrupt file)."""
 
 
-def trial_inputs(scenario: AbstractScenario, seed: int, start: int, stop: int | None = None):
-    """Initial states `(n, nx)` and true parameters of trials `[start, stop)`, or of the
-    trials whose indices are the sequence `start` (when `stop` is None)."""
-    return scenario.sample_episodes(trial_keys(seed, start, stop))
-
-
-def trial_keys(seed: int, start, stop: int | None = None) -> jax.Array:
-    """`fold_in(PRNGKey(seed), i)` for the trials `i` in `[start, stop)` (or in the
-    sequence `start`): trial `i` always gets the same key, whatever its batch."""
-    if stop is not None:
-        return episode_keys(seed, start, stop)
-    base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda e: jax.random.fold_in(base, e))(jnp.asarray(list(start)))
-
-
-def run_chunk(
-    scenario: AbstractScenario,
-    model,
-    config: StudyConfig,
-    index: int,
-    progress: Callable[[str], None] | None = None,
-) -> dict:
-    """Simulate chunk `index` with every planner: `{"rows": [...], "seconds": {planner:
-    wall seconds}}` (rows of `trial_table`; their `collision` is recomputed with the
-    whole study's threshold when the chunks are merged)."""
-    start = index * config.chunk
-    stop = min(start + config.chunk, config.trials)
-    # The ids of the chunk's trials, padded with the ids that follow the last one.
-    ids = list(config.ids[start:stop])
-    ids += [config.ids[-1] + 1 + i for i in range(config.chunk - len(ids))]
-    x0, params = trial_inputs(scenario, config.seed, ids)
-    keys = trial_keys(config.seed + 1, ids)
-    steps = config.steps or scenario.episode_steps
-    metrics, seconds, groups = {}, {}, None
-    planners = make_planners(scenario, model, config)
-    for name in _planner_order(tuple(planners), index):
-        planner = planners[name]
-        tic = time.perf_counter()
-        batch = simulate(
-            scenario,
-            x0,
-            params,
-            steps=steps,
-            planner=planner,
-            key=keys[0],
-            planner_keys=keys,
-            progress=_step_done,  # the study's bar (run_tasks' on_progress), if any
-            tracking=PIDTracking() if config.tracking else None,
-        )
-        batch = jax.tree_util.tree_map(lambda a, n=stop - start: a[:n], batch)
-        metrics[name] = trial_metrics(scenario, batch, groups=groups)
-        if name == "GT":
-            groups = metrics[name].group
-        seconds[name] = time.perf_counter() - tic
-        if progress is not None:
-            progress(name)
-    metrics = {name: metrics[name] for name in planners}  # the rows in the usual order
-    rows = trial_table(metrics, trials=ids[: stop - start])
-    return {"rows": rows, "seconds": {name: seconds[name] for name in planners}}
-
-
-def _step_done(step: int, steps: int) -> None:
-    report_progress(1)
-
-
-def _planner_order(names: tuple[str, ...], index: int) -> tuple[str, ...]:
-    """The order chunk `index` runs its planners in: GT first (its groups are every
-    planner's), then the others, reversed in odd chunks. Why: two workers starting at
-    once then compile different planners first, and with the compilation cache
-    (`run_study`) each loads what the other has compiled instead of compiling it too.
-    The results do not depend on the order."""
-    first, rest = names[:1], names[1:]
-    return first + (rest[::-1] if index % 2 else rest)
-
-
 def _chunk_task(scenario, model, config_dict, index, cache=None):
     """A chunk as a picklable work unit (for worker processes and Ray). `cache`:
     `(folder, pid of the study's process)` or `None`; the cache is used in worker
@@ -152,10 +73,6 @@ def _chunk_task(scenario, model, config_dict, index, cache=None):
 
 def _from_dict(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _settings(run: TrainedRun, config: StudyConfig) -> dict:
@@ -205,7 +122,7 @@ def _check_same(path: Path, old: dict, new: dict) -> None:
     nc = {**legacy, **new["config"]}
     for c in (oc, nc):  # the same planners in another order are the same study
         if isinstance(c.get("planners"), list):
-            c["planners"] = sorted(c["planners"])
+            c["planners"] = sorted(c["planners"], key=lambda p: json.dumps(p, sort_keys=True))
         if c.get("collision_threshold"):  # a threshold given: how else to get one is moot
             c["threshold"] = None
     for key in sorted(set(oc) | set(nc)):
@@ -228,12 +145,12 @@ def run_study(
     progress: bool = True,
     compilation_cache: bool = True,
     threshold_source: str | None = None,
-) -> dict:
+) -> StudyResult:
     """Run (or resume) the study of `run`'s belief model in folder `out`.
 
     Args:
-        run: a trained belief run (`load_run`), of a scenario the study can group
-            (the intersection; another scenario raises naming it).
+        run: a trained belief run (`load_run`) of any scenario (its hooks measure and
+            group the trials: `AbstractScenario.agent_positions`, `trial_groups`).
         out: the study folder (created; an existing one is resumed if its settings
             match, refused naming the difference otherwise).
         config: `StudyConfig` (default: the paper's 1500 trials).
@@ -256,13 +173,6 @@ def run_study(
     config = StudyConfig() if config is None else config
     require_float64()
     scenario = run.scenario
-    try:
-        adapter_for(scenario)
-    except TypeError as err:
-        raise StudyError(
-            f"run {run.folder} is a {scenario.name!r} run; the study groups and measures "
-            f"intersection trials only ({err})"
-        ) from None
     # Settings the planners refuse: before any file.
     n_planners = len(make_planners(scenario, run.model, config))
     config, threshold_source = _resolve_threshold(scenario, config, threshold_source)
@@ -282,7 +192,7 @@ def run_study(
     done = {}
     for key, entry in info["chunks"].items():
         path = out / entry["file"]
-        if path.is_file() and _sha256(path) == entry["sha256"]:
+        if path.is_file() and sha256_file(path) == entry["sha256"]:
             done[int(key)] = entry
     info["chunks"] = {str(k): v for k, v in sorted(done.items())}
     _write_json(out / STUDY_FILE, info)
@@ -303,7 +213,7 @@ def run_study(
         write_trials_csv(path, result["rows"])
         info["chunks"][str(index)] = {
             "file": str(path.relative_to(out)),
-            "sha256": _sha256(path),
+            "sha256": sha256_file(path),
             "seconds": result["seconds"],
         }
         _write_json(out / STUDY_FILE, info)
@@ -346,9 +256,11 @@ def chunk_size(config: StudyConfig, workers: int, stored: int | None = None) -> 
     return max(1, min(config.chunk, -(-config.trials // max(1, workers))))
 
 
-def finish_study(out: str | Path) -> dict:
+def finish_study(out: str | Path) -> StudyResult:
     """Merge a complete study's chunks: `trials.csv` (collisions with the study's
-    threshold), `summary.json`, `table.md` and the figures. Returns the summary."""
+    threshold), `summary.json`, `table.md` and the figures. A threshold taken from fewer
+    than `MIN_OWN_GT_TRIALS` of the study's own GT trials is named so in the table, with
+    a warning: its rates are not comparable with a study on the stored threshold."""
     out = Path(out)
     info = _read_study(out)
     if info is None:
@@ -362,7 +274,7 @@ def finish_study(out: str | Path) -> dict:
     for i in range(n_chunks):
         entry = info["chunks"][str(i)]
         path = out / entry["file"]
-        if not path.is_file() or _sha256(path) != entry["sha256"]:
+        if not path.is_file() or sha256_file(path) != entry["sha256"]:
             raise StudyError(f"{path}: missing or changed since it was written; run the study")
         rows.extend(read_trials_csv(path))
     source = info.get("threshold_source")
@@ -372,6 +284,12 @@ def finish_study(out: str | Path) -> dict:
         threshold = collision_threshold(rows)
         n_gt = sum(r["planner"] == "GT" for r in rows)
         source = f"the smallest GT minimum distance of this study's {n_gt} trials"
+        if n_gt < MIN_OWN_GT_TRIALS:
+            source += (
+                f" (fewer than {MIN_OWN_GT_TRIALS}: a noisy threshold, not comparable with "
+                "studies on the scenario's stored one)"
+            )
+            warnings.warn(f"{out}: collision threshold {threshold:.4g} from {source}", stacklevel=2)
     for row in rows:
         row["collision"] = bool(row["min_distance"] < threshold)
     write_trials_csv(out / "trials.csv", rows)
@@ -380,7 +298,7 @@ def finish_study(out: str | Path) -> dict:
     with atomic_path(out / "table.md") as tmp:
         tmp.write_text(markdown_table(summary))
     plot_study(rows, summary, out / "figures")
-    return summary
+    return StudyResult(out, summary, float(threshold), source or "given")
 
 
 def require_float64() -> None:
@@ -408,11 +326,4 @@ def _resolve_threshold(scenario, config: StudyConfig, source: str | None):
 
 
 def _write_json(path: Path, data) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=1, default=_json_default) + "\n")
-
-
-def _json_default(x):
-    if isinstance(x, np.generic | jnp.ndarray | np.ndarray):
-        return np.asarray(x).tolist()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+    write_json(path, data, sort_keys=False)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, PRNGKeyArray
 
+from .._devices import check_devices
 from ..solver import SemismoothNewton
 from ._kmeans import kmeans, medoids
 from ._solver import PLAN_SOLVER
@@ -62,15 +63,12 @@ class BeliefSettings(eqx.Module):
     devices: tuple | None = eqx.field(default=None, static=True)
 
     def __check_init__(self):
-        if self.devices is not None and not (
-            isinstance(self.devices, tuple)
-            and self.devices
-            and all(isinstance(d, jax.Device) for d in self.devices)
-        ):
+        if self.devices is not None and not isinstance(self.devices, tuple):
             raise TypeError(
-                "belief planner: devices must be a non-empty tuple of jax.Device, for "
+                "belief planner: devices must be None or a tuple of jax.Device, for "
                 f"example tuple(jax.devices()); got {self.devices!r}"
             )
+        check_devices(self.devices, "belief planner")
         if self.hypotheses < 1:
             raise ValueError(f"belief planner: hypotheses must be >= 1, got {self.hypotheses}")
         if self.samples < self.hypotheses:

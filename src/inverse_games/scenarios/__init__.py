@@ -1,6 +1,14 @@
 """Built-in scenarios of the paper, each with all its parameters in one place."""
 
 from ._base import AbstractScenario, flat_params
+from ._groups import (
+    GROUPS,
+    box_entry_times,
+    conflict_entry_times,
+    intersection_groups,
+    path_crossing_times,
+    turns_left,
+)
 from ._highway import Highway
 from ._intersection import CUE_WEIGHTS, Intersection, road_polygon
 from ._prior import GoalMixture
@@ -27,6 +35,12 @@ def register_scenario(cls: type[AbstractScenario]) -> type[AbstractScenario]:
 
 __all__ = [
     "CUE_WEIGHTS",
+    "GROUPS",
+    "box_entry_times",
+    "conflict_entry_times",
+    "intersection_groups",
+    "path_crossing_times",
+    "turns_left",
     "SCENARIOS",
     "AbstractScenario",
     "GoalMixture",

@@ -2,19 +2,27 @@
 
 A scenario is an `eqx.Module` holding all its numbers, which builds its game and samples
 episodes. A user defines a new one by subclassing `AbstractScenario`; nothing in the
-simulator or the dataset code changes.
+simulator or the dataset code changes. What the planning study measures
+(`agent_positions`, `ego_steering`, `trial_groups`) and how the figures draw it (`view`)
+are hooks with plain defaults, so a new scenario also runs through
+`inverse_games.evaluation` and `inverse_games.viz`; a scenario overrides them to say more.
 """
 
 from __future__ import annotations
 
 import abc
+from typing import TYPE_CHECKING, ClassVar, Literal
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, PRNGKeyArray, PyTree
 
 from ..games import Trajectory, TrajectoryGame
+
+if TYPE_CHECKING:  # the simulator imports the scenarios
+    from ..simulation import EpisodeBatch
 
 
 class AbstractScenario(eqx.Module):
@@ -32,6 +40,12 @@ class AbstractScenario(eqx.Module):
     name: eqx.AbstractClassVar[str]
     horizon: eqx.AbstractVar[int]
     episode_steps: eqx.AbstractVar[int]
+    view: ClassVar[Literal["plain", "road", "lane"]] = "plain"
+    """How `inverse_games.viz` draws the scenario's episodes and hidden parameter:
+    `"plain"` (default, any scenario): every state component of both players over the
+    steps, the hidden parameter as a histogram (1-D) or a scatter over `hidden_box`;
+    `"road"`: the intersection from above (`Intersection`'s geometry fields); `"lane"`:
+    the highway's lane and speeds (`Highway`'s)."""
 
     @abc.abstractmethod
     def game(self) -> TrajectoryGame:
@@ -97,6 +111,36 @@ class AbstractScenario(eqx.Module):
         default (`StudyConfig.threshold = "reference"`): the rule applied to a study's
         own few trials gives a threshold that moves with them."""
         return None
+
+    # ---- what the planning study measures (inverse_games.evaluation) ---------------------
+    def agent_positions(
+        self, states: Float[np.ndarray, "... nx"]
+    ) -> tuple[Float[np.ndarray, "... k"], Float[np.ndarray, "... k"]]:
+        """`(ego, opponent)` positions (length units) in joint states, whose distance is
+        the study's safety measure. Default: the first half of each of the two players'
+        state blocks (a double integrator's `(p, v)`, a bicycle's `(px, py, v,
+        heading)`); both halves must have the same size."""
+        dims = self.game().state_dims
+        k0, k1 = max(1, dims[0] // 2), max(1, dims[1] // 2)
+        if k0 != k1:
+            raise ValueError(
+                f"{type(self).__name__}.agent_positions: the players' state blocks {dims[:2]} "
+                "give positions of different sizes; override agent_positions"
+            )
+        return states[..., :k0], states[..., dims[0] : dims[0] + k1]
+
+    def ego_steering(self, controls: Float[np.ndarray, "... nu"]) -> Float[np.ndarray, "..."]:
+        """The ego's steering at every step, whose squares summed over an episode are the
+        study's comfort measure (`TrialMetrics.steering`). Default: the norm of the
+        ego's whole control vector (its control effort)."""
+        nu0 = self.game().control_dims[0]
+        return np.sqrt(np.sum(np.asarray(controls)[..., :nu0] ** 2, axis=-1))
+
+    def trial_groups(self, batch: EpisodeBatch) -> np.ndarray:
+        """`(E,)` group labels (strings) of the study's trials, from their ground-truth
+        run `batch` (each planner's run of a trial gets its GT run's group). Default:
+        one group, `"all"`."""
+        return np.full(np.shape(batch.states)[0], "all")
 
     def brake(self, state: Float[Array, " nx"]) -> Float[Array, " nu"]:
         """Joint controls applied by an agent whose solve failed and who has no previous

@@ -46,6 +46,7 @@ class Highway(AbstractScenario):
     horizon: int = eqx.field(default=15, static=True)
     episode_steps: int = eqx.field(default=76, static=True)
     name: ClassVar[str] = "highway"
+    view: ClassVar[str] = "lane"
 
     def __check_init__(self):
         for field in ("dt", "max_speed", "max_acceleration", "min_gap"):

@@ -129,6 +129,7 @@ class Intersection(AbstractScenario):
     sensor_noise: float = 0.01
     cue: Literal["none", "colour", "type"] = eqx.field(default="none", static=True)
     name: ClassVar[str] = "intersection"
+    view: ClassVar[str] = "road"
 
     def __check_init__(self):
         if self.cue not in CUE_WEIGHTS:
@@ -289,6 +290,16 @@ class Intersection(AbstractScenario):
             "(seed 0), stored with the scenario"
         )
 
+    def ego_steering(self, controls: Float[np.ndarray, "... 4"]) -> Float[np.ndarray, "..."]:
+        """The ego's steering angle (rad), its second control `(acceleration, steering)`."""
+        return controls[..., 1]
+
+    def trial_groups(self, batch) -> np.ndarray:
+        """The paper's S1, S2, S3 (`intersection_groups`)."""
+        from ._groups import intersection_groups  # _groups imports this module
+
+        return intersection_groups(self, batch)
+
     def brake(self, state: Float[Array, " 8"]) -> Float[Array, " 4"]:
         """Both cars decelerate as hard as allowed towards standstill, wheels straight."""
         v = state[jnp.array([2, 6])]
@@ -374,22 +385,8 @@ class _OpponentLane(eqx.Module):
 
 
 def road_polygon(config: Intersection) -> np.ndarray:
-    """Vertices `(12, 2)` of the drivable cross (for drawing)."""
-    ll, lw = config.lane_length, config.lane_width
-    h = lw / 2
-    return np.array(
-        [
-            (-ll / 3, h),
-            (-h, h),
-            (-h, ll / 2),
-            (h, ll / 2),
-            (h, h),
-            (ll / 3, h),
-            (ll / 3, -h),
-            (h, -h),
-            (h, -ll / 2),
-            (-h, -ll / 2),
-            (-h, -h),
-            (-ll / 3, -h),
-        ]
-    )
+    """Vertices `(12, 2)` of the drivable cross (for drawing), counter-clockwise from the
+    west arm's upper edge: the upper half, then its mirror image below the x axis."""
+    ll, h = config.lane_length, config.lane_width / 2
+    top = np.array([(-ll / 3, h), (-h, h), (-h, ll / 2), (h, ll / 2), (h, h), (ll / 3, h)])
+    return np.concatenate([top, top[::-1] * np.array([1.0, -1.0])])

@@ -1,4 +1,5 @@
-"""Pictures: roads, trajectories, equilibria, episodes, priors and learned beliefs."""
+"""Pictures: roads, trajectories, equilibria, episodes, camera frames, priors and learned
+beliefs."""
 
 from ._belief import (
     plot_densities_1d,
@@ -9,7 +10,7 @@ from ._belief import (
 )
 from ._episode import animate_episode, plot_episode, plot_goal_prior
 from ._intersection import draw_road, plot_equilibria
-from ._multimodal import plot_multimodal_posterior
+from ._multimodal import plot_frames, plot_image_fit, plot_multimodal_posterior
 
 __all__ = [
     "animate_episode",
@@ -17,7 +18,9 @@ __all__ = [
     "plot_densities_1d",
     "plot_episode",
     "plot_equilibria",
+    "plot_frames",
     "plot_goal_prior",
+    "plot_image_fit",
     "plot_learned_prior",
     "plot_learning_curve",
     "plot_likelihood_landscape",

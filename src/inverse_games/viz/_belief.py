@@ -35,7 +35,16 @@ def plot_learning_curve(history: Sequence[dict], path: str | os.PathLike) -> Pat
     ax.set_title("loss", fontsize=10)
     ax = axes[1]
     for key, style in (("reconstruction", "-"), ("kl", "--")):
-        ax.plot(epochs, [h[f"train_{key}"] for h in history], style, label=f"train {key}")
+        # Every line has markers: after one epoch a line is a single point, and a line
+        # without markers would draw nothing beside its legend entry.
+        ax.plot(
+            epochs,
+            [h[f"train_{key}"] for h in history],
+            style,
+            marker="o",
+            ms=3,
+            label=f"train {key}",
+        )
         ax.plot(
             epochs,
             [h[f"val_{key}"] for h in history],
@@ -54,13 +63,26 @@ def plot_learning_curve(history: Sequence[dict], path: str | os.PathLike) -> Pat
     ax.set_title("failed solves (masked)", fontsize=10)
     for ax in axes:
         ax.set_xlabel("epoch")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        _epoch_ticks(ax, epochs)
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     if len(epochs) == 1:  # one point per line: say so rather than look like a broken plot
         fig.suptitle("one epoch: a point per quantity, no curve yet", fontsize=9)
     fig.tight_layout()
     return _save(fig, path, dpi=110)
+
+
+def _epoch_ticks(ax, epochs: Sequence[int]) -> None:
+    """Whole epochs on the x axis. Why not `MaxNLocator(integer=True)` alone: over a
+    range shorter than one epoch (a single epoch) it falls back to fractional ticks,
+    which crowd into each other; a few epochs get a tick each, in a range padded by half
+    an epoch."""
+    lo, hi = min(epochs), max(epochs)
+    ax.set_xlim(lo - 0.5, hi + 0.5)
+    if len(set(epochs)) <= 8:
+        ax.set_xticks(sorted(set(epochs)))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=8, integer=True))
 
 
 def _window_title(end: int, window: int) -> str:
@@ -88,7 +110,7 @@ def plot_learned_prior(
     learned, true_samples = np.asarray(learned), np.asarray(true_samples)
     mixture = scenario.hidden_prior
     names = scenario.hidden_names
-    if learned.shape[1] == 2 and isinstance(scenario, Intersection):
+    if learned.shape[1] == 2 and scenario.view == "road":
         fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.9), sharey=True)
         for ax, samples, title, colour in (
             (axes[0], true_samples, "true prior (the data's mixture)", OPPONENT_COLOUR),
@@ -177,7 +199,7 @@ def plot_posterior_snapshots(
     """
     states, truth = np.asarray(states), np.asarray(truth)
     n = len(steps)
-    if isinstance(scenario, Intersection):
+    if scenario.view == "road":
         fig, axes = plt.subplots(1, n, figsize=(3.0 * n, 4.3), squeeze=False)
         r = scenario.vehicle_radius
         for i, (ax, step) in enumerate(zip(axes[0], steps, strict=True)):

@@ -24,6 +24,8 @@ from ._intersection import (  # noqa: E402
     legend,
     start_end_handles,
 )
+from ._layout import fit_titles  # noqa: E402
+from ._plain import plain_episode, plain_frames, plain_prior  # noqa: E402
 
 
 def _save(fig, path: str | os.PathLike, **kwargs) -> Path:
@@ -43,10 +45,12 @@ def plot_episode(
     *,
     title: str = "",
 ) -> Path:
-    """One episode: the road with both trajectories and goals (intersection), or speeds
-    and gap over time (highway). `states` is `(S + 1, nx)`."""
+    """One episode, drawn by the scenario's `view`: the road with both trajectories and
+    goals (`"road"`, the intersection), speeds and gap over time (`"lane"`, the
+    highway), or every state component over time (`"plain"`, any scenario). `states`
+    is `(S + 1, nx)`."""
     states = np.asarray(states)
-    if isinstance(scenario, Intersection):
+    if scenario.view == "road":
         fig, ax = plt.subplots(figsize=(4.2, 5.6))
         draw_road(ax, scenario)
         for sl, colour, label in (
@@ -62,7 +66,7 @@ def plot_episode(
         ax.plot(*goals[1], "*", color=OPPONENT_COLOUR, ms=12, label="opponent goal")
         legend(ax, start_end_handles())
         ax.set_title(title, fontsize=10)
-    elif isinstance(scenario, Highway):
+    elif scenario.view == "lane":
         t = np.arange(len(states)) * scenario.dt
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
         speeds = np.asarray(params)
@@ -79,18 +83,19 @@ def plot_episode(
         a2.legend(fontsize=8)
         a1.set_title(title, fontsize=10)
     else:
-        raise ValueError(f"no episode plot for scenario {type(scenario).__name__}")
-    fig.tight_layout()
+        fig = plain_episode(scenario, states, params, title)  # the scenario's `view`
+    fit_titles(fig)  # a long title wraps instead of running off both edges
     return _save(fig, path, dpi=110)
 
 
 def plot_goal_prior(
     scenario: AbstractScenario, samples: np.ndarray, path: str | os.PathLike
 ) -> Path:
-    """The hidden-parameter prior with samples: goals on the road (intersection) or a
-    histogram of desired speeds (highway)."""
+    """The hidden-parameter prior with samples, by the scenario's `view`: goals on the
+    road (`"road"`), a histogram of desired speeds (`"lane"`), or a histogram or
+    scatter over `hidden_box` (`"plain"`)."""
     samples = np.asarray(samples)
-    if isinstance(scenario, Intersection):
+    if scenario.view == "road":
         fig, ax = plt.subplots(figsize=(4.2, 5.6))
         draw_road(ax, scenario)
         ax.scatter(
@@ -107,7 +112,7 @@ def plot_goal_prior(
             ax.annotate(name, mean, textcoords="offset points", xytext=(4, 6), fontsize=8)
         legend(ax)
         ax.set_title("opponent goal prior", fontsize=10)
-    elif isinstance(scenario, Highway):
+    elif scenario.view == "lane":
         fig, ax = plt.subplots(figsize=(5, 3.2))
         ax.hist(
             samples[:, 0],
@@ -133,13 +138,13 @@ def plot_goal_prior(
         ax.legend(fontsize=8, loc="center")
         ax.set_title("desired-speed prior", fontsize=10)
     else:
-        raise ValueError(f"no prior plot for scenario {type(scenario).__name__}")
+        fig = plain_prior(scenario, samples)
     fig.tight_layout()
     return _save(fig, path, dpi=110)
 
 
 def animate_episode(
-    scenario: Intersection | Highway,
+    scenario: AbstractScenario,
     states: np.ndarray,
     plans: np.ndarray,
     params,
@@ -148,18 +153,19 @@ def animate_episode(
     fps: int = 10,
 ) -> Path:
     """GIF of an episode with both agents' planned trajectories at every step: the cars
-    on the intersection, or the two cars on the highway lane (with their speeds).
+    on the intersection (`view = "road"`), the two cars on the highway lane with their
+    speeds (`"lane"`), or the state components over time (`"plain"`).
 
     `states (S + 1, nx)`, `plans (S, T + 1, nx)` (the equilibrium trajectories each step's
     solve predicted, from `simulate(..., record_plans=True)`).
     """
     states, plans, params = np.asarray(states), np.asarray(plans), np.asarray(params)
-    if isinstance(scenario, Intersection):
+    if scenario.view == "road":
         fig, frame = _intersection_frames(scenario, states, plans, params)
-    elif isinstance(scenario, Highway):
+    elif scenario.view == "lane":
         fig, frame = _highway_frames(scenario, states, plans, params)
     else:
-        raise ValueError(f"no animation for scenario {type(scenario).__name__}")
+        fig, frame = plain_frames(scenario, states, plans, params)
     anim = FuncAnimation(fig, frame, frames=len(states), blit=False)
     try:
         with atomic_path(path) as tmp:

@@ -18,6 +18,9 @@ from ..scenarios import Intersection  # noqa: E402
 from ._belief import SAMPLE_COLOUR  # noqa: E402
 from ._episode import _save  # noqa: E402
 from ._intersection import EGO_COLOUR, OPPONENT_COLOUR, draw_road  # noqa: E402
+from ._layout import fit_titles  # noqa: E402
+
+SAMPLES_LABEL = "samples of the panel's belief"
 
 
 def plot_multimodal_posterior(
@@ -48,9 +51,11 @@ def plot_multimodal_posterior(
         ax.scatter(s[:, 0], s[:, 1], s=2, color=SAMPLE_COLOUR, alpha=0.35)
         ax.plot(*np.asarray(truth), "*", color="k", ms=11, mec="w")
         ax.set_title(name, fontsize=9)
+    # The panels may hold the prior as well as posteriors: the legend says "samples" and
+    # each panel's title says of which belief.
     axes[1].legend(
         handles=[
-            Line2D([], [], ls="", marker="o", color=SAMPLE_COLOUR, label="posterior samples"),
+            Line2D([], [], ls="", marker="o", color=SAMPLE_COLOUR, label=SAMPLES_LABEL),
             Line2D([], [], ls="", marker="*", color="k", ms=10, label="true goal"),
         ],
         fontsize=7,
@@ -58,5 +63,58 @@ def plot_multimodal_posterior(
     )
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fit_titles(fig)
     return _save(fig, path, dpi=110)
+
+
+def plot_frames(
+    frames: np.ndarray,
+    steps: np.ndarray,
+    path: str | os.PathLike,
+    *,
+    dt: float,
+    title: str = "",
+) -> Path:
+    """A strip of camera frames `(n, H, W, 3)` uint8, one panel each, titled by its
+    step `steps[i]` and time (`dt` seconds a step)."""
+    frames, steps = np.asarray(frames), np.asarray(steps)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) != len(steps):
+        raise ValueError(
+            f"plot_frames: frames must be (n, H, W, 3) with one step each, got "
+            f"{frames.shape} and {len(steps)} steps"
+        )
+    n = len(frames)
+    fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 2.7), squeeze=False)
+    for ax, frame, step in zip(axes[0], frames, steps, strict=True):
+        ax.imshow(frame)
+        ax.set_title(f"step {int(step)} (t = {int(step) * dt:.1f} s)", fontsize=8)
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fit_titles(fig)
+    return _save(fig, path, dpi=110)
+
+
+def plot_image_fit(entry: Mapping, path: str | os.PathLike) -> Path:
+    """The image path's fit (`train_multimodal`'s `run.json` `"multimodal"` entry): the
+    held-out loss at every check (`val_losses`, `(step, loss)` pairs), the step whose
+    network is kept (`best_step`, the lowest), and the image decoder's held-out
+    negative log-likelihood per feature against a Gaussian that ignores the latent."""
+    steps, losses = np.asarray(entry["val_losses"], float).T
+    fig, ax = plt.subplots(figsize=(5.0, 3.4))
+    ax.plot(steps, losses, marker="o", ms=3, color=SAMPLE_COLOUR, label="held-out loss")
+    best = int(entry["best_step"])
+    ax.axvline(best, color="black", ls=":", lw=1, label=f"kept: step {best}")
+    ax.set_xlabel("Adam step")
+    ax.set_ylabel("-log q on held-out episodes")
+    decoder = entry.get("image_decoder")
+    title = f"image path ({entry['backbone']}, {entry['train_windows']} windows)"
+    if decoder:
+        title += (
+            f"\nimage decoder: {decoder['val_nll_per_feature']:.3f} nats per feature "
+            f"(latent-blind {decoder['baseline_nll_per_feature']:.3f})"
+        )
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fit_titles(fig)
+    return _save(fig, path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,8 +18,64 @@ from matplotlib.patches import Circle  # noqa: E402
 from ..scenarios import Intersection  # noqa: E402
 from ._episode import _save  # noqa: E402
 from ._intersection import EGO_COLOUR, OPPONENT_COLOUR, draw_road  # noqa: E402
+from ._layout import bottom_legend, fit_titles  # noqa: E402
 
 BRANCH_COLOURS = ("#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
+MAX_EXACT_MATCH = 7  # hypotheses matched over all permutations up to this many
+
+
+def _assignment(previous: np.ndarray, current: np.ndarray) -> list[int]:
+    """For each row of `current` `(K, d)` the row of `previous` `(J, d)` it continues
+    (the matching with the least total distance), or -1 where `K > J` leaves it new.
+    Exact over permutations for a few hypotheses, greedy by distance beyond."""
+    cost = np.linalg.norm(current[:, None, :] - previous[None, :, :], axis=-1)
+    k, j = cost.shape
+    if max(k, j) <= MAX_EXACT_MATCH:
+        if k <= j:
+            options = (
+                [*zip(range(k), c, strict=True)] for c in itertools.permutations(range(j), k)
+            )
+        else:
+            options = (
+                [*zip(r, range(j), strict=True)] for r in itertools.permutations(range(k), j)
+            )
+        pairs = min(options, key=lambda ps: sum(cost[r, c] for r, c in ps))
+    else:
+        pairs, rows, cols = [], set(), set()
+        for flat in np.argsort(cost, axis=None):
+            r, c = divmod(int(flat), j)
+            if r not in rows and c not in cols:
+                pairs.append((r, c))
+                rows.add(r)
+                cols.add(c)
+    out = [-1] * k
+    for r, c in pairs:
+        out[r] = c
+    return out
+
+
+def hypothesis_identities(snapshots: Sequence[dict]) -> list[list[int]]:
+    """A stable identity per hypothesis of every snapshot (`hypotheses` `(K, 2)`): the
+    first snapshot's in its order, then each hypothesis takes the identity whose latest
+    goal it is matched to (least total distance over the identities seen so far), and
+    an unmatched one a new identity. Why: the planner's clusters come in no fixed order,
+    so colouring by position in the array swapped the colours between panels when two
+    clusters swapped places."""
+    latest: dict[int, np.ndarray] = {}  # identity -> its goal in the last panel it was in
+    identities = []
+    for snap in snapshots:
+        goals = np.asarray(snap["hypotheses"], float).reshape(len(snap["weights"]), -1)
+        known = list(latest)
+        if known:
+            matches = _assignment(np.stack([latest[i] for i in known]), goals)
+        else:
+            matches = [-1] * len(goals)
+        ids = []
+        for match, goal in zip(matches, goals, strict=True):
+            ids.append(known[match] if match >= 0 else len(latest))
+            latest[ids[-1]] = goal
+        identities.append(ids)
+    return identities
 
 
 def plot_contingency_snapshots(
@@ -38,6 +95,8 @@ def plot_contingency_snapshots(
         snapshots: per panel a dict with `t` (the step), `hypotheses` `(K, 2)` and
             `weights` `(K,)` (the planner's belief), `ego` `(K, T + 1, 4)` and `opponent`
             `(K, T + 1, 4)` (the contingency solution's branches from the state at `t`).
+            A hypothesis keeps its colour and number across panels
+            (`hypothesis_identities`), whatever its place in the arrays.
         path: output PNG.
         truth: the opponent's true goal `(2,)`, drawn as a cross.
     """
@@ -45,7 +104,8 @@ def plot_contingency_snapshots(
     n = len(snapshots)
     fig, axes = plt.subplots(1, n, figsize=(3.4 * n, 4.6), squeeze=False)
     r = config.vehicle_radius
-    for ax, snap in zip(axes[0], snapshots, strict=True):
+    identities = hypothesis_identities(snapshots)
+    for ax, snap, ids in zip(axes[0], snapshots, identities, strict=True):
         draw_road(ax, config, goal_box_label=None)
         t = int(snap["t"])
         ax.plot(states[: t + 1, 0], states[: t + 1, 1], color=EGO_COLOUR, lw=1, alpha=0.5)
@@ -54,7 +114,7 @@ def plot_contingency_snapshots(
         ax.add_patch(Circle(states[t, 4:6], r, color=OPPONENT_COLOUR, alpha=0.8, zorder=4))
         weights = np.asarray(snap["weights"])
         for k, w in enumerate(weights):
-            colour = BRANCH_COLOURS[k % len(BRANCH_COLOURS)]
+            colour = BRANCH_COLOURS[ids[k] % len(BRANCH_COLOURS)]
             width = 0.8 + 3.0 * float(w)
             opp = np.asarray(snap["opponent"][k])
             ego = np.asarray(snap["ego"][k])
@@ -73,14 +133,21 @@ def plot_contingency_snapshots(
             )
         if truth is not None:
             ax.scatter(*np.asarray(truth), marker="x", color="black", s=50, zorder=6)
-        shares = ", ".join(f"{w:.2f}" for w in weights)
+        pairs = sorted(zip(ids, weights.tolist(), strict=True))  # by identity, not array slot
+        shares = ", ".join(f"#{i + 1} {w:.2f}" for i, w in pairs)
         ax.set_title(f"step {t}: weights {shares}", fontsize=9)
     # The legend draws what the panels draw: one colour per hypothesis, and the line
     # styles and marks in grey for "any hypothesis".
-    n_hyp = max(len(np.asarray(snap["weights"])) for snap in snapshots)
+    n_hyp = 1 + max(max(ids, default=-1) for ids in identities)
     handles = [
-        Line2D([], [], color=colour, lw=2, label=f"hypothesis {k + 1}")
-        for k, colour in enumerate(BRANCH_COLOURS[k % len(BRANCH_COLOURS)] for k in range(n_hyp))
+        Line2D(
+            [],
+            [],
+            color=BRANCH_COLOURS[k % len(BRANCH_COLOURS)],
+            lw=2,
+            label=f"hypothesis #{k + 1}",
+        )
+        for k in range(n_hyp)
     ] + [
         Line2D([], [], color="grey", lw=2, label="opponent's plan"),
         Line2D([], [], color="grey", lw=2, ls="--", label="ego's plan in that branch"),
@@ -88,7 +155,7 @@ def plot_contingency_snapshots(
     ]
     if truth is not None:
         handles.append(Line2D([], [], color="black", marker="x", ls="", label="true goal"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
+    bottom = bottom_legend(fig, handles, fontsize=8)
     fig.suptitle(title or "B-PinE: hypotheses and contingency branches", fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    fit_titles(fig, rect=(0, bottom, 1, 0.95))
     return _save(fig, path)

@@ -92,9 +92,15 @@ def test_resume_reproduces_the_uninterrupted_run(toy_run, toy_dataset, tmp_path)
     )
     info = json.loads((out / "run.json").read_text())
     assert (info["epoch"], info["step"]) == (1, 5)
-    train(toy_dataset, out, progress=False)
+    result = train(toy_dataset, out, progress=False)
+    # The result is the run's record: run.json as written, and the model it names.
+    assert result.folder == out and result.info == json.loads((out / "run.json").read_text())
+    assert result.finished and [h["epoch"] for h in result.history] == list(range(1, 7))
+    assert result.best_epoch == result.info["model"]["epoch"]
+    assert result.failed_fraction == result.history[-1]["train_failed_fraction"]
+    assert result.multimodal is None
     a = load_run(toy_run)
-    b = load_run(out)
+    b = result.load()
     assert all(
         np.array_equal(x, y) for x, y in zip(_leaves(a.model), _leaves(b.model), strict=True)
     )

@@ -123,4 +123,3 @@ def save_checkpoint(folder: Path, run: dict, state) -> dict:
         (folder / old).unlink()
     write_metrics(folder, run["history"])
     return run
-

@@ -154,12 +154,13 @@ def fit_encoder(
     steps: int = 3000,
     batch_size: int = 256,
     learning_rate: float = 1e-3,
+    progress: bool = False,
 ) -> FitResult[StructuredVAE]:
     """The encoder trained to recover `(c, z)` from the simulated windows (the rest of
     the model unchanged): `steps` Adam steps on minibatches of `batch_size` converged
     pairs, the learning rate decaying to 5% by a cosine (`minibatch_fit`); the result's
     `model` is the whole model with the fitted encoder, its `losses` the
-    `-mean log q(c, z | y)` per step."""
+    `-mean log q(c, z | y)` per step. `progress`: a bar of the steps."""
     ok = np.nonzero(np.asarray(pairs.converged))[0]
     if len(ok) == 0:
         raise ValueError("fit_encoder: no simulated window converged")
@@ -172,7 +173,8 @@ def fit_encoder(
 
     fit = minibatch_fit(
         _pairs_loss, model.encoder, sample, key=key, steps=steps,
-        learning_rate=learning_rate, name="fit_encoder",
+        learning_rate=learning_rate, name="fit_encoder", progress=progress,
+        desc="fitting the encoder",
     )  # fmt: skip
     return dataclasses.replace(fit, model=eqx.tree_at(lambda m: m.encoder, model, fit.model))
 

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._io import atomic_path
+from ..._progress import progress_bar
 from ...data import Dataset
 from ..belief._checkpoint import RunError, write_leaves, write_metrics, write_run
 from ..belief._config import ConfigError, TrainConfig, VAEConfig
@@ -173,11 +174,9 @@ def train_by_episodes(
     key = jax.random.PRNGKey(train_config.seed)
     n_sim = train_config.simulated_episodes
     n_val_ep = max(n_sim // 10, 1)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_sim + n_val_ep, desc="simulating episodes from the prior")
+    bar = progress_bar(
+        n_sim + n_val_ep, "simulating episodes from the prior", unit="episode", enabled=progress
+    )
     done = [0]
 
     def tick(count, _total):
@@ -205,6 +204,7 @@ def train_by_episodes(
         steps=train_config.encoder_steps,
         batch_size=train_config.encoder_batch,
         learning_rate=train_config.encoder_learning_rate,
+        progress=progress,
     )
     model, losses = fit.model, fit.losses
     val = _val_loss(model, val_pairs)

@@ -41,15 +41,17 @@ otherwise move its own trial from S2 to S1).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
-from ..scenarios import Intersection
-from ..simulation import EpisodeBatch
+from ._intersection import Intersection
+
+if TYPE_CHECKING:  # the batch's type only: simulation is the layer above
+    from ..simulation import EpisodeBatch
 
 GROUPS: tuple[str, ...] = ("S1", "S2", "S3")
 """The paper's trial groups, in its order."""
@@ -203,9 +205,10 @@ def intersection_groups(
     doubtful left-turn trials in the safety-critical group rather than crediting them
     to the easy one.
     """
-    if not isinstance(scenario, Intersection):
+    if not all(hasattr(scenario, a) for a in ("goal_prior", "lane_width")):
         raise TypeError(
-            f"intersection_groups: needs an Intersection scenario, got {type(scenario).__name__}"
+            "intersection_groups: needs an intersection (the goal prior and lane width of "
+            f"`Intersection`), got {type(scenario).__name__}"
         )
     if rule == "crossing":
         states = np.asarray(batch.states, dtype=np.float64)
