@@ -129,24 +129,10 @@ def generate_dataset(
         frames: also render a camera frame of every state (`add_frames`, with `workers`
             processes; resumable and repaired the same way), for multi-modal models.
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if chunk is not None and chunk < 1:
-        raise ValueError(f"chunk must be >= 1, got {chunk}")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    if ray_address is not None:
-        require_ray()  # before anything is written
-    if frames is not None:
-        require_renderer(scenario)  # not after the simulation, when the frames start
-    if not 0 <= val_fraction < 1:
-        raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction}")
-    if observation_noise is None:
-        observation_noise = float(getattr(scenario, "sensor_noise", 0.0))
-    if not observation_noise >= 0:
-        raise ValueError(f"observation_noise must be >= 0, got {observation_noise}")
-    if stride < 1:
-        raise ValueError(f"stride must be >= 1, got {stride}")
+    observation_noise = _check_settings(
+        scenario, episodes, chunk, workers, ray_address, frames, val_fraction, observation_noise,
+        stride,
+    )  # fmt: skip
     window = scenario.horizon if window is None else int(window)
     steps = scenario.episode_steps if steps is None else int(steps)
     if steps < window:
@@ -161,7 +147,6 @@ def generate_dataset(
         chunk = stored if resumable else default_chunk(episodes)
     rng = np.random.default_rng([seed, 0])
     n_val = int(round(val_fraction * episodes))
-    val = sorted(int(e) for e in rng.permutation(episodes)[:n_val])
     settings = {
         "scenario": scenario_config(scenario),
         "seed": int(seed),
@@ -171,40 +156,9 @@ def generate_dataset(
         "stride": int(stride),
         "chunk": int(chunk),
         "observation_noise": float(observation_noise),
-        "val_episodes": val,
+        "val_episodes": sorted(int(e) for e in rng.permutation(episodes)[:n_val]),
     }
-    manifest = {
-        "format": FORMAT,
-        "version": VERSION,
-        **settings,
-        "shards": [],
-        "complete": False,
-        "library_version": __version__,
-        "extra_window_arrays": [],
-    }
-    if old is not None:
-        diff = [
-            k
-            for k in _SETTINGS
-            if not (
-                same_scenario(old.get(k), settings[k])
-                if k == "scenario"
-                else old.get(k) == settings[k]
-            )
-        ]
-        if diff:
-            raise DatasetError(
-                f"{out}: holds a dataset with other settings ({', '.join(diff)}); choose "
-                "another folder or delete it"
-            )
-        manifest["shards"] = [
-            s
-            for s in old["shards"]
-            if (out / s["file"]).is_file() and sha256(out / s["file"]) == s["sha256"]
-        ]
-        for side in ("frames", "features"):  # they depend on the states only: still valid
-            if old.get(side):
-                manifest[side] = old[side]
+    manifest = _manifest(out, settings, old)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -239,3 +193,66 @@ def generate_dataset(
     if frames is not None:
         add_frames(out, frames, workers=workers, progress=progress)
     return out
+
+
+def _check_settings(
+    scenario, episodes, chunk, workers, ray_address, frames, val_fraction, noise, stride
+) -> float:
+    """`generate_dataset`'s arguments checked before anything is written; the observation
+    noise (the scenario's `sensor_noise` when `None`)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if chunk is not None and chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if ray_address is not None:
+        require_ray()  # before anything is written
+    if frames is not None:
+        require_renderer(scenario)  # not after the simulation, when the frames start
+    if not 0 <= val_fraction < 1:
+        raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction}")
+    noise = float(getattr(scenario, "sensor_noise", 0.0)) if noise is None else noise
+    if not noise >= 0:
+        raise ValueError(f"observation_noise must be >= 0, got {noise}")
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
+    return noise
+
+
+def _manifest(out: Path, settings: dict, old: dict | None) -> dict:
+    """The manifest to write: `settings` and no shards for a new folder; for one being
+    resumed (`old`, which must have the same settings), its shards whose checksums still
+    hold, and its frames and features."""
+    manifest = {
+        "format": FORMAT,
+        "version": VERSION,
+        **settings,
+        "shards": [],
+        "complete": False,
+        "library_version": __version__,
+        "extra_window_arrays": [],
+    }
+    if old is None:
+        return manifest
+    diff = [
+        k
+        for k in _SETTINGS
+        if not (
+            same_scenario(old.get(k), settings[k]) if k == "scenario" else old.get(k) == settings[k]
+        )
+    ]
+    if diff:
+        raise DatasetError(
+            f"{out}: holds a dataset with other settings ({', '.join(diff)}); choose "
+            "another folder or delete it"
+        )
+    manifest["shards"] = [
+        s
+        for s in old["shards"]
+        if (out / s["file"]).is_file() and sha256(out / s["file"]) == s["sha256"]
+    ]
+    for side in ("frames", "features"):  # they depend on the states only: still valid
+        if old.get(side):
+            manifest[side] = old[side]
+    return manifest

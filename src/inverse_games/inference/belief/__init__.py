@@ -14,10 +14,10 @@ their `model.sample_posterior(y, n, key=...)` samples the posterior with no game
 from ._checkpoint import RunError
 from ._config import ConfigError, TrainConfig, VAEConfig
 from ._config_io import config_from_dict, config_to_dict, load_config
-from ._data import Windows, check_dataset, load_windows
+from ._data import Windows, check_dataset, dataset_fingerprint, load_windows
 from ._empirical import is_box_map, with_box_prior
 from ._feature_decoder import FeatureDecoder
-from ._likelihood import Batch, GameObservationModel, Prediction, gaussian_nll
+from ._likelihood import Batch, GameObservationModel, Prediction, gaussian_nll, observation_model
 from ._model import MLP, StructuredVAE, gaussian_kl, moment_matched_prior
 from ._multimodal import CueExpert, FusedEncoder, MultiModalVAE
 from ._pixel_cnn import PixelCNN
@@ -41,6 +41,7 @@ __all__ = [
     "VAEConfig",
     "Windows",
     "check_dataset",
+    "dataset_fingerprint",
     "config_from_dict",
     "config_to_dict",
     "gaussian_kl",
@@ -50,6 +51,7 @@ __all__ = [
     "load_run",
     "load_windows",
     "moment_matched_prior",
+    "observation_model",
     "pretrained",
     "with_box_prior",
 ]

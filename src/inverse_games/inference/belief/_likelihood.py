@@ -37,6 +37,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ...games import TrajectoryGame, solve_games
 from ...scenarios import AbstractScenario
 from ...solver import SemismoothNewton
+from ._config import TrainConfig, VAEConfig
 
 
 class Batch(eqx.Module):
@@ -167,3 +168,18 @@ def gaussian_nll(
     log-likelihood of `y` `(B, k)` around `y_hat` with standard deviations `noise` `(k,)`,
     up to `0.5 k log(2 pi)`."""
     return 0.5 * jnp.sum(((y - y_hat) / noise) ** 2, axis=1) + jnp.sum(jnp.log(noise))
+
+
+def observation_model(
+    scenario: AbstractScenario, model_config: VAEConfig, train_config: TrainConfig, devices=None
+) -> GameObservationModel:
+    """The likelihood of a run (`TrainedRun.observation_model`): its segments
+    (`VAEConfig.prediction_segment`), solved with its training budget
+    (`TrainConfig.solver_max_iterations`, `solver_atol`), split over `devices` (`None`: the
+    default device)."""
+    solver = SemismoothNewton(
+        max_iterations=train_config.solver_max_iterations, atol=train_config.solver_atol
+    )
+    return GameObservationModel(
+        scenario, solver, segment=model_config.prediction_segment, devices=devices
+    )

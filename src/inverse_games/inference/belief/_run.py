@@ -12,6 +12,7 @@ from ...scenarios import AbstractScenario
 from ._checkpoint import RunError, read_leaves, read_run
 from ._config import ConfigError, TrainConfig, VAEConfig
 from ._config_io import config_from_dict
+from ._likelihood import GameObservationModel, observation_model
 from ._model import StructuredVAE
 
 
@@ -43,6 +44,12 @@ class TrainedRun:
     @property
     def best_epoch(self) -> int:
         return int(self.info["model"]["epoch"])
+
+    def observation_model(self, devices=None) -> GameObservationModel:
+        """The run's likelihood `theta -> y_hat` (`observation_model`): its prediction
+        segments and training solver budget, on `devices` (`None`: the default device),
+        e.g. for exact reference posteriors of its windows (`reference_posteriors`)."""
+        return observation_model(self.scenario, self.model_config, self.train_config, devices)
 
 
 def model_template(scenario: AbstractScenario, config: VAEConfig, obs_dim: int) -> StructuredVAE:

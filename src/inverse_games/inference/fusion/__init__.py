@@ -9,6 +9,12 @@ settings of `FusionConfig`.
 
 from ._fit_feature_decoder import fit_feature_decoder
 from ._fit_multimodal import fit_multimodal
-from ._train_multimodal import FusionConfig, train_multimodal
+from ._train_multimodal import FusionConfig, latent_targets, train_multimodal
 
-__all__ = ["FusionConfig", "fit_feature_decoder", "fit_multimodal", "train_multimodal"]
+__all__ = [
+    "FusionConfig",
+    "fit_feature_decoder",
+    "fit_multimodal",
+    "latent_targets",
+    "train_multimodal",
+]

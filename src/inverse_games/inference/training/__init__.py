@@ -14,16 +14,23 @@
 model by amortised EM with simulated windows (no gradient through the solver).
 """
 
-from ._deconvolve import deconvolve
+from ._deconvolve import Deconvolution, deconvolve
 from ._elbo import LossTerms, negative_elbo
 from ._episodes import EpisodeEstimates, EpisodeTiles, episode_tiles, fit_episodes
+from ._fit import FitResult, minibatch_fit
 from ._refit import SimulatedPairs, em_prior, fit_encoder, refit, simulate_pairs
 from ._refit_run import refit_run
+from ._result import RefitResult, TrainResult
 from ._simulated import simulate_episode_pairs
 from ._sleep import sleep_loss
 from ._train import train
 
 __all__ = [
+    "Deconvolution",
+    "FitResult",
+    "RefitResult",
+    "TrainResult",
+    "minibatch_fit",
     "EpisodeEstimates",
     "EpisodeTiles",
     "LossTerms",

@@ -13,7 +13,6 @@ from ..belief._data import check_dataset, dataset_fingerprint, load_windows
 from ..belief._run import load_run
 from ._refit import refit
 from ._result import TrainResult
-from ._train import observation_model
 
 REFIT_DIR = "refit"
 
@@ -74,7 +73,7 @@ def refit_run(
     windows = load_windows(dataset, "train", skip_failed=run.train_config.skip_failed_windows)
     if len(windows.observations) == 0:
         raise ValueError(f"refit_run: {data} has no training windows")
-    obs_model = observation_model(run.scenario, run.model_config, run.train_config)
+    obs_model = run.observation_model()
     anchors = windows.anchors(obs_model.segment, run.scenario.horizon)
     model = run.model
     for r in range(len(done), rounds):

@@ -19,6 +19,7 @@ from ...data import Dataset, load_dataset
 from ..belief._checkpoint import read_run
 from ..belief._config import TrainConfig, VAEConfig
 from ..belief._config_io import config_to_dict
+from ..belief._likelihood import observation_model  # noqa: F401, E402
 from ..belief._run import run_config
 from ._result import TrainResult
 from ._train_elbo import train_by_elbo
@@ -40,7 +41,6 @@ from ._train_steps import (  # noqa: F401
     kl_weight,
     learning_rate,
     noise_scale,
-    observation_model,
     training_devices,
 )
 

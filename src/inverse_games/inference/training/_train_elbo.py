@@ -30,6 +30,7 @@ import numpy as np
 
 from ..belief._checkpoint import save_checkpoint, write_leaves
 from ..belief._config import TrainConfig
+from ..belief._likelihood import observation_model
 from ._train_setup import _Setup
 from ._train_steps import (
     _SUMS,
@@ -42,7 +43,6 @@ from ._train_steps import (
     kl_weight,
     learning_rate,
     noise_scale,
-    observation_model,
 )
 
 FAILED_NOTE = (

@@ -22,10 +22,9 @@ import numpy as np
 import optax
 
 from ..._devices import check_devices
-from ...solver import SemismoothNewton
-from ..belief._config import TrainConfig, VAEConfig
+from ..belief._config import TrainConfig
 from ..belief._data import Windows
-from ..belief._likelihood import Batch, GameObservationModel
+from ..belief._likelihood import Batch
 from ..belief._model import StructuredVAE, moment_matched_prior
 from ._elbo import negative_elbo
 from ._sleep import sleep_loss
@@ -148,19 +147,6 @@ def learning_rate(config: TrainConfig, steps_per_epoch: int, step: int) -> float
     t = min(step, total) / total
     alpha = config.final_lr_fraction
     return config.learning_rate * ((1 - alpha) * 0.5 * (1 + math.cos(math.pi * t)) + alpha)
-
-
-def observation_model(
-    scenario, model_config: VAEConfig, train_config: TrainConfig, devices=None
-) -> GameObservationModel:
-    """The prediction of a run: its segments, solved with the training budget (split over
-    `devices`, a tuple of two or more, or on one device for `None`)."""
-    solver = SemismoothNewton(
-        max_iterations=train_config.solver_max_iterations, atol=train_config.solver_atol
-    )
-    return GameObservationModel(
-        scenario, solver, segment=model_config.prediction_segment, devices=devices
-    )
 
 
 def training_devices(devices) -> tuple | None:
