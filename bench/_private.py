@@ -5,7 +5,6 @@ when one is exported or moves, only this file changes.
 """
 
 from inverse_games import _devices  # ENV and core_count: the CPU device count's switch
-from inverse_games.inference import dataset_fingerprint, latent_targets, observation_model
 from inverse_games.inference.reference._metrics import components
 from inverse_games.inference.training._train_setup import _setup, fresh_state, load_state
 from inverse_games.inference.training._train_steps import (
@@ -26,11 +25,8 @@ __all__ = [
     "_train_step",
     "build_optimizer",
     "components",
-    "dataset_fingerprint",
     "fresh_state",
-    "latent_targets",
     "learning_rate",
     "load_state",
-    "observation_model",
     "training_devices",
 ]

@@ -10,17 +10,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from inverse_games.inference import load_windows
-from inverse_games.inference._reference_cache import reference_posteriors
-from inverse_games.inference._train import observation_model
+from inverse_games.inference import load_windows, observation_model, reference_posteriors
 
-IMG = Path(__file__).parent.parent / "docs" / "img"
+IMG = Path(__file__).resolve().parent.parent / "docs" / "img"
 
 
 def figures(
-    run, final, dataset, chosen, ref, prefix: str = "vae_", cache: Path | None = None, grid=96
+    run, final, dataset, chosen, ref, prefix="vae_", cache: Path | None = None, grid=96, img=IMG
 ) -> None:
-    """The figures of `run` into docs/img/<prefix>*.png (the paper's model: `vae_elbo_`).
+    """The figures of `run` into `img`/<prefix>*.png (the paper's model: `vae_elbo_`).
     The posterior snapshots carry the exact posterior's 50% and 90% contours (true prior
     x the model's own likelihood on a `grid`^2 grid; cached in folder `cache`)."""
     from inverse_games.viz import (
@@ -30,14 +28,15 @@ def figures(
         plot_posterior_snapshots,
     )
 
-    IMG.mkdir(parents=True, exist_ok=True)
+    img = Path(img)
+    img.mkdir(parents=True, exist_ok=True)
     scenario = run.scenario
     mixture = scenario.hidden_prior
     if final.history[-1].get("method") != "episodes":  # one pass: no learning curve
-        plot_learning_curve(final.history, IMG / f"{prefix}learning_curve.png")
+        plot_learning_curve(final.history, img / f"{prefix}learning_curve.png")
     true = jax.vmap(lambda k: mixture.sample(key=k))(jax.random.split(jax.random.PRNGKey(3), 4000))
     learned = run.model.sample_prior(4000, key=jax.random.PRNGKey(4))
-    plot_learned_prior(scenario, learned, true, IMG / f"{prefix}prior.png")
+    plot_learned_prior(scenario, learned, true, img / f"{prefix}prior.png")
     # Snapshots of the first left-turn validation episode.
     windows = load_windows(dataset, "val", skip_failed=False)
     left = [
@@ -45,7 +44,7 @@ def figures(
         for e in np.unique(windows.episode)
         if mixture.component(jnp.asarray(windows.truth[windows.episode == e][0])) == 0
     ]
-    e = int(left[0])
+    e = int(left[0]) if left else int(windows.episode[0])  # a tiny dataset may have none
     rows = {
         int(s): i
         for i, s in zip(
@@ -84,7 +83,7 @@ def figures(
         [k + scenario.horizon for k in steps],
         samples,
         windows.truth[rows[0]],
-        IMG / f"{prefix}posterior.png",
+        img / f"{prefix}posterior.png",
         window=scenario.horizon,
         reference=exact,
     )
@@ -95,5 +94,5 @@ def figures(
         ref.shape,
         -ref.log_likelihood[0],
         chosen.truth[0],
-        IMG / f"{prefix}likelihood.png",
+        img / f"{prefix}likelihood.png",
     )

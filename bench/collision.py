@@ -17,7 +17,9 @@ and the episodes they fell in, the Newton iterations, and the wall time of the s
 (`simulate_s`, compiled beforehand by a 1-step run, whose time including compilation is
 `compile_s`).
 
-Usage: python bench/collision.py [--episodes N]
+`--smoke` (tests/test_bench_smoke.py): one episode of 3 steps.
+
+Usage: python bench/collision.py [--episodes N] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
@@ -33,14 +35,14 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
-from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import episode_keys  # noqa: E402
 from inverse_games.games import Player, TrajectoryGame  # noqa: E402
 from inverse_games.scenarios import Intersection  # noqa: E402
-from inverse_games.scenarios._intersection import _GoalCost, _Separation  # noqa: E402
 from inverse_games.simulation import simulate  # noqa: E402
 
-RESULTS = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench import add_common_arguments, machine, start, write_json  # noqa: E402
+from _private import _GoalCost, _Separation  # noqa: E402
 
 
 class _HardWithPenalty(Intersection):
@@ -64,12 +66,12 @@ class _HardWithPenalty(Intersection):
         )
 
 
-def run(scenario: Intersection, x0, params) -> dict:
+def run(scenario: Intersection, x0, params, steps: int | None = None) -> dict:
     t0 = time.perf_counter()
     jax.block_until_ready(simulate(scenario, x0, params, steps=1).states)
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    batch = simulate(scenario, x0, params)
+    batch = simulate(scenario, x0, params, steps=steps)
     states = np.asarray(jax.block_until_ready(batch.states))
     wall = time.perf_counter() - t0
     dist = np.linalg.norm(states[:, :, :2] - states[:, :, 4:6], axis=-1)  # (E, S + 1)
@@ -97,11 +99,14 @@ def run(scenario: Intersection, x0, params) -> dict:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
+    add_common_arguments(parser)
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).parent))
-    from solver import machine
+    start(args)
+    steps = 3 if args.smoke else None
+    if args.smoke:
+        args.episodes = 1
 
     variants = {
         "soft": Intersection(),
@@ -114,15 +119,13 @@ def main() -> int:
         "machine": machine(),
         "episodes": args.episodes,
         "left_turn_episodes": n_left,
-        "steps": Intersection().episode_steps,
+        "steps": steps or Intersection().episode_steps,
         "d_min": Intersection().d_min,
     }
     for name, scenario in variants.items():
-        results[name] = run(scenario, x0, params)
+        results[name] = run(scenario, x0, params, steps)
         print(name, json.dumps(results[name], indent=2), flush=True)
-    with atomic_path(RESULTS / "collision.json") as tmp:
-        tmp.write_text(json.dumps(results, indent=2))
-    print(f"wrote {RESULTS / 'collision.json'}")
+    write_json(args.out / "collision.json", results, indent=2)
     return 0
 
 

@@ -21,7 +21,9 @@ Figures, per row (one row per (problem, start)):
 
 mcplib_solved_fraction: converged rows / all rows.
 
-Usage: python bench/mcplib.py [--no-write]
+`--smoke`: the first problem's first start only (tests/test_bench_smoke.py).
+
+Usage: python bench/mcplib.py [--no-write] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
@@ -39,10 +41,11 @@ import equinox as eqx  # noqa: E402
 import numpy as np  # noqa: E402
 
 from inverse_games import RESULTS, DenseStructure, SemismoothNewton, solve_mcp  # noqa: E402
-from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.solver import mcplib  # noqa: E402
 
-RESULTS_DIR = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench import add_common_arguments, machine, start, write_json  # noqa: E402
+
 _RESULT_NAMES = (
     "successful",
     "max_iterations_reached",
@@ -74,10 +77,12 @@ def known_solution(problem, z) -> bool | None:
     return any(np.allclose(z, s, atol=atol, rtol=0) for s in problem.solutions)
 
 
-def run() -> list[dict]:
+def run(smoke: bool = False) -> list[dict]:
+    """One row per (problem, start) (module doc); `smoke`: the first pair only."""
     rows = []
-    for problem in mcplib.PROBLEMS:
-        for label, z0 in problem.starts:
+    problems = mcplib.PROBLEMS[:1] if smoke else mcplib.PROBLEMS
+    for problem in problems:
+        for label, z0 in problem.starts[:1] if smoke else problem.starts:
             sol = solve(problem.F, problem.lower, problem.upper, z0)
             jax.block_until_ready(sol)
             t0 = time.perf_counter()
@@ -124,12 +129,12 @@ def print_table(rows: list[dict]) -> None:
 
 
 def main() -> int:
-    from solver import machine  # bench/solver.py (same folder)
-
-    parser = argparse.ArgumentParser()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true", help="print only")
+    add_common_arguments(parser)
     args = parser.parse_args()
-    rows = run()
+    start(args)
+    rows = run(args.smoke)
     print_table(rows)
     solved = sum(r["converged"] for r in rows)
     fraction = solved / len(rows)
@@ -149,9 +154,7 @@ def main() -> int:
         "rows": rows,
     }
     if not args.no_write:
-        with atomic_path(RESULTS_DIR / "mcplib.json") as tmp:
-            tmp.write_text(json.dumps(results, indent=2))
-        print(f"wrote {RESULTS_DIR / 'mcplib.json'}")
+        write_json(args.out / "mcplib.json", results, indent=2)
     return 0
 
 

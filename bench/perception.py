@@ -11,12 +11,14 @@ Writes bench/results/perception.json with
 - perception_step_ms: one planning step's perception of one opponent, frame to
   features (render + the object-centric backbone, batch 1, 96 px).
 
-Usage: python bench/perception.py
+`--smoke` (tests/test_bench_smoke.py): 2 frames at 96 px, batch 1 at 96 px, one run each.
+
+Usage: python bench/perception.py [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
 
-import json
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -25,17 +27,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from inverse_games._io import atomic_path
 from inverse_games.perception import backbone, efficientnet_lite0
 from inverse_games.rendering import Camera, IntersectionRenderer, NuisanceRange, sample_looks
 from inverse_games.scenarios import Intersection
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _bench import add_common_arguments, machine, start, write_json  # noqa: E402
+
+REPEATS = 5
 
 
-def _median_time(fn, repeats: int = 5) -> float:
+def _median_time(fn) -> float:
     times = []
-    for _ in range(repeats):
+    for _ in range(REPEATS):
         tic = time.perf_counter()
         fn()
         times.append(time.perf_counter() - tic)
@@ -79,27 +84,31 @@ def crop_feature_ms(batch: int) -> float:
 
 
 def main() -> None:
-    sys.path.insert(0, str(HERE))
-    from solver import machine
-
+    global REPEATS
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_common_arguments(parser)
+    args = parser.parse_args()
+    start(args)
+    sizes, n = ((96,), 2) if args.smoke else ((96, 224), 100)
+    configs = ((1, 96, None), (64, 96, None), (1, 96, 224), (64, 96, 224))
+    batches = (1, 64)
+    if args.smoke:
+        REPEATS, configs, batches = 1, configs[:1], (1,)
     results = {"machine": machine()}
-    results["frames_per_s"] = {str(s): frames_per_s(s) for s in (96, 224)}
+    results["frames_per_s"] = {str(s): frames_per_s(s, n) for s in sizes}
     print("frames/s:", results["frames_per_s"])
     results["feature_ms_per_frame"] = {
         f"batch{b}_{s}px" + ("" if r is None else f"_resized{r}"): feature_ms(b, s, r)
-        for b, s, r in ((1, 96, None), (64, 96, None), (1, 96, 224), (64, 96, 224))
+        for b, s, r in configs
     }
-    for b in (1, 64):
+    for b in batches:
         results["feature_ms_per_frame"][f"batch{b}_96px_crop24"] = crop_feature_ms(b)
     print("feature ms/frame:", results["feature_ms_per_frame"])
     results["perception_step_ms"] = (
         1e3 / results["frames_per_s"]["96"] + results["feature_ms_per_frame"]["batch1_96px_crop24"]
     )
     print(f"perception per step: {results['perception_step_ms']:.1f} ms")
-    out = HERE / "results" / "perception.json"
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(results, indent=1) + "\n")
-    print(f"wrote {out}")
+    write_json(args.out / "perception.json", results)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,12 @@
-"""Print the README performance table from bench/results/*.json (markdown)."""
+"""Print the README performance table from bench/results/*.json (markdown).
+
+Writes nothing. `--results DIR` reads another folder's JSON files (a smoke run's: the
+rows of the files it finds). Usage: python bench/report.py [--results DIR]
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -17,7 +22,15 @@ TARGETS = {
 }
 
 
+def _arguments() -> None:
+    global RESULTS
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    RESULTS = parser.parse_args().results
+
+
 def main() -> None:
+    _arguments()
     solver = json.loads((RESULTS / "solver.json").read_text())
     m = solver["machine"]
     print(f"Machine: {m['cpu']}, {m['cores']} cores, jax {m['jax']} ({m['backend']}).\n")
@@ -51,6 +64,23 @@ def main() -> None:
     if its:
         pct = "/".join(f"{i:g}" for i in its)
         print(f"| Newton iterations, 50/90/99/100th percentile | {pct} | |")
+    other_rows()
+    peer = solver.get("nashopt", {})
+    for name, row in peer.items():
+        if not row.get("available"):
+            continue
+        print(
+            f"| nashopt, {name.replace('_', ' ')}: solve time / ours | "
+            f"{row['solve_s']:.3g} s / {1e3 * row['ours_solve_s']:.3g} ms "
+            f"(x{row['time_ratio_nashopt_over_ours']:.0f}); same equilibrium: "
+            f"{row['same_equilibrium']} (max control difference "
+            f"{row['max_abs_control_difference']:.1e}, nashopt residual "
+            f"{row['norm_residual']:.1e}) | |"
+        )
+
+
+def other_rows() -> None:
+    """The rows of the simulation, collision, belief and planning files found."""
     sim_path = RESULTS / "simulate.json"
     if sim_path.exists():
         sim = json.loads(sim_path.read_text())
@@ -99,18 +129,6 @@ def main() -> None:
             )
         name = "Monte Carlo study, six planners, 2 workers (`study_1500_min`)"
         print(f"| {name} | {study} | <= 60 |")
-    peer = solver.get("nashopt", {})
-    for name, row in peer.items():
-        if not row.get("available"):
-            continue
-        print(
-            f"| nashopt, {name.replace('_', ' ')}: solve time / ours | "
-            f"{row['solve_s']:.3g} s / {1e3 * row['ours_solve_s']:.3g} ms "
-            f"(x{row['time_ratio_nashopt_over_ours']:.0f}); same equilibrium: "
-            f"{row['same_equilibrium']} (max control difference "
-            f"{row['max_abs_control_difference']:.1e}, nashopt residual "
-            f"{row['norm_residual']:.1e}) | |"
-        )
 
 
 def vae_rows(vae: dict, name: str) -> None:

@@ -19,16 +19,22 @@ Writes bench/results/scale.json with, measured side by side in one run on this m
   (`$INVERSE_GAMES_CPU_DEVICES`; bench/_scale_devices.py);
 - simulate_episode_steps_per_s `{"1": .., "all": ..}` and simulate_speedup_all_devices:
   64 episodes x 30 closed-loop steps in lockstep, as the episode fit replays them.
-- train_to_plateau_min (`--part train`, not in `all`): whole-process wall minutes of
+- train_to_plateau_min (the `train` part): whole-process wall minutes of
   `inverse-games train` with its defaults (the episodes method, every device) on the
   700-episode intersection dataset bench/vae.py uses (bench/data/intersection-700-noise0.01,
   made if missing); standing target <= 30, from 50.5 on one device. `train_run` gives
   the run's episode-fit seconds and losses beside the shipped model's
   (`pretrained:intersection-episodes`, one device).
 
-Usage: python bench/scale.py [--out DIR] [--part all|cli|devices|train] (about 15 minutes
-on 2 cores, and 30 more for `train`; one part keeps the others' figures from the existing
-scale.json)
+The file is written whole from the parts of the call (`--parts`, default all three: about
+15 minutes on 2 cores for cli and devices, 30 more for train); a call with fewer parts
+writes a file with fewer figures. `--smoke` (tests/test_bench_smoke.py): the cli part
+with one 1-episode generate and one 1-trial GT study of 3 steps (the second runs'
+figures None), and the devices part
+with a 5-episode dataset of 20 steps, 4 games, 4 episodes of 3 steps and an ELBO step
+of 4 windows, on every device only (the speedups None; no train part).
+
+Usage: python bench/scale.py [--parts cli,devices,train] [--work DIR] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
@@ -44,9 +50,12 @@ import threading
 import time
 from pathlib import Path
 
-from inverse_games._io import atomic_path
-
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _bench import add_common_arguments, machine, start, write_json  # noqa: E402
+from _private import _devices  # noqa: E402
+
+PARTS = ("cli", "devices", "train")
 # A progress bar's count after its first step: "| 1/152 [" (tqdm), in either label.
 FIRST_STEP = re.compile(r"\|\s*[1-9]\d*/\d+ \[")
 
@@ -78,75 +87,82 @@ def timed_command(cmd: list[str], env: dict) -> dict:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--out", type=Path, default=HERE / "data" / "scale")
-    parser.add_argument("--part", choices=("all", "cli", "devices", "train"), default="all")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--parts", "--part", default=",".join(PARTS), help=f"comma-separated, of {','.join(PARTS)}"
+    )
+    add_common_arguments(parser)
     args = parser.parse_args()
-    sys.path.insert(0, str(HERE))
-    from solver import machine
-
-    out = HERE / "results" / "scale.json"
-    result = json.loads(out.read_text()) if out.is_file() and args.part != "all" else {}
-    result["machine"] = machine()
-    if args.part in ("all", "cli"):
-        result.update(cli_figures(args.out))
-    if args.part in ("all", "devices"):
-        result.update(device_figures(args.out))
-    if args.part == "train":
-        result.update(train_figures(HERE / "data" / "scale-train"))
-    result.pop("not_measured", None)
+    start(args)
+    parts = args.parts.split(",")
+    if unknown := set(parts) - set(PARTS):
+        parser.error(f"--parts: unknown {sorted(unknown)} (known: {', '.join(PARTS)})")
+    if args.smoke:
+        parts = [p for p in parts if p != "train"]
+    result = {"machine": machine(), "parts": parts}
+    if "cli" in parts:
+        result.update(cli_figures(args.work / "scale", args.smoke))
+    if "devices" in parts:
+        result.update(device_figures(args.work / "scale", args.smoke))
+    if "train" in parts:
+        result.update(train_figures(args.work / "scale-train", args.work))
     print(json.dumps(result, indent=1))
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {out}")
+    write_json(args.out / "scale.json", result)
     return 0
 
 
-def device_figures(folder: Path) -> dict:
+def device_figures(folder: Path, smoke: bool = False) -> dict:
     """One device against one per core, each in a fresh process (module doc)."""
-    from inverse_games import _devices
     from inverse_games.data import generate_dataset
     from inverse_games.scenarios import Intersection
 
     data = folder / "devices-data"
-    generate_dataset(Intersection(), data, episodes=12, seed=0, workers=1)
+    episodes, steps = (5, 20) if smoke else (12, None)  # smoke: one validation episode
+    generate_dataset(Intersection(), data, episodes=episodes, seed=0, workers=1, steps=steps)
     sides = {}
-    for name, count in (("1", 1), ("all", _devices.core_count())):
+    # The smoke setting runs the side with every device only (the ratios are then None).
+    pairs = (("1", 1), ("all", _devices.core_count()))
+    for name, count in pairs[1:] if smoke else pairs:
         env = {**os.environ, _devices.ENV: str(count), "INVERSE_GAMES_COMPILE_CACHE": "off"}
         env.pop("XLA_FLAGS", None)
         done = subprocess.run(
-            [sys.executable, str(HERE / "_scale_devices.py"), str(data)],
+            [sys.executable, str(HERE / "_scale_devices.py"), str(data)]
+            + (["--smoke"] if smoke else []),
             env=env, capture_output=True, text=True,
         )  # fmt: skip
         if done.returncode != 0:
             sys.exit(f"_scale_devices.py with {count} device(s) failed:\n{done.stderr[-3000:]}")
         sides[name] = json.loads(done.stdout.strip().splitlines()[-1])
         print(f"{count} device(s): {sides[name]}")
+
+    def per_side(key: str) -> dict:
+        return {k: v[key] for k, v in sides.items()}
+
+    def speedup(key: str, faster_is_less: bool = False) -> float | None:
+        if "1" not in sides:
+            return None
+        one, every = sides["1"][key], sides["all"][key]
+        return one / every if faster_is_less else every / one
+
     return {
         "devices_all": sides["all"]["devices"],
-        "train_step_ms": {k: v["train_step_ms"] for k, v in sides.items()},
-        "train_step_loss": {k: v["train_step_loss"] for k, v in sides.items()},
-        "train_step_speedup_all_devices": sides["1"]["train_step_ms"]
-        / sides["all"]["train_step_ms"],
-        "batch_games_per_s": {k: v["batch_games_per_s"] for k, v in sides.items()},
-        "batch_speedup_all_devices": sides["all"]["batch_games_per_s"]
-        / sides["1"]["batch_games_per_s"],
-        "simulate_episode_steps_per_s": {
-            k: v["simulate_episode_steps_per_s"] for k, v in sides.items()
-        },
-        "simulate_speedup_all_devices": sides["all"]["simulate_episode_steps_per_s"]
-        / sides["1"]["simulate_episode_steps_per_s"],
+        "train_step_ms": per_side("train_step_ms"),
+        "train_step_loss": per_side("train_step_loss"),
+        "train_step_speedup_all_devices": speedup("train_step_ms", faster_is_less=True),
+        "batch_games_per_s": per_side("batch_games_per_s"),
+        "batch_speedup_all_devices": speedup("batch_games_per_s"),
+        "simulate_episode_steps_per_s": per_side("simulate_episode_steps_per_s"),
+        "simulate_speedup_all_devices": speedup("simulate_episode_steps_per_s"),
     }
 
 
-def train_figures(folder: Path) -> dict:
+def train_figures(folder: Path, work: Path) -> dict:
     """`inverse-games train` with its defaults on the paper's dataset (module doc)."""
-    from inverse_games import _devices
     from inverse_games.data import generate_dataset
     from inverse_games.inference import pretrained
     from inverse_games.scenarios import Intersection
 
-    data = HERE / "data" / "intersection-700-noise0.01"
+    data = work / "intersection-700-noise0.01"
     if not (data / "manifest.json").is_file():  # bench/vae.py's dataset
         generate_dataset(
             Intersection(), data, episodes=700, seed=0, workers=2, observation_noise=0.01
@@ -177,30 +193,32 @@ def train_figures(folder: Path) -> dict:
     }
 
 
-def cli_figures(folder: Path) -> dict:
+def cli_figures(folder: Path, smoke: bool = False) -> dict:
     """Second-run start and small studies with the compilation cache (module doc)."""
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     env = {**os.environ, "INVERSE_GAMES_COMPILE_CACHE": str(folder / "cache")}
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    gen = ["inverse-games", "generate", "--episodes", "2", "--seed", "0"]
+    gen = ["inverse-games", "generate", "--episodes", "1" if smoke else "2", "--seed", "0"]
     runs = {}
-    for name in ("first", "second"):
+    for name in ("first",) if smoke else ("first", "second"):
         runs[name] = timed_command([*gen, "--out", str(folder / f"data-{name}")], env)
         print(f"generate, {name} run: {runs[name]}")
-    study = ["inverse-games", "evaluate", "--run", "pretrained:intersection", "--trials", "12"]
-    study += ["--workers", "2"]
+    study = ["inverse-games", "evaluate", "--run", "pretrained:intersection", "--workers", "2"]
+    study += ["--trials", "1", "--planners", "GT", "--steps", "3"] if smoke else ["--trials", "12"]
     studies = {}
-    for name in ("cold", "warm"):
+    for name in ("warm",) if smoke else ("cold", "warm"):
         studies[name] = timed_command([*study, "--out", str(folder / f"study-{name}")], env)
-        print(f"12-trial study, {name}: {studies[name]}")
+        print(f"study, {name}: {studies[name]}")
     info = json.loads((folder / "study-warm" / "study.json").read_text())
     return {
         "cli_first_run_startup_s": runs["first"]["first_step_s"],
-        "cli_second_run_startup_s": runs["second"]["first_step_s"],
+        "cli_second_run_startup_s": runs["second"]["first_step_s"] if "second" in runs else None,
         "cli_generate_process_s": {k: v["process_s"] for k, v in runs.items()},
-        "study_12_trials_min_cold": studies["cold"]["process_s"] / 60,
+        "study_12_trials_min_cold": studies["cold"]["process_s"] / 60
+        if "cold" in studies
+        else None,
         "study_12_trials_min": studies["warm"]["process_s"] / 60,
         "study_12_trials_chunks": len(info["chunks"]),
         "study_12_trials_chunk": info["settings"]["config"]["chunk"],

@@ -12,13 +12,15 @@ Writes bench/results/simulate.json with
 With `--collision hard` the same for `Intersection(collision="hard")` (distance >= d_min a
 shared constraint), written to bench/results/simulate_hard.json.
 
-Usage: python bench/simulate.py [--episodes N] [--collision hard]
+Another `--episodes` prints its figures only. `--smoke` (tests/test_bench_smoke.py): 2
+episodes of 20 steps in this process, written (as dataset_2_s) to `--out`.
+
+Usage: python bench/simulate.py [--episodes N] [--collision hard] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -31,11 +33,11 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
-from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
 from inverse_games.scenarios import Intersection  # noqa: E402
 
-RESULTS = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench import add_common_arguments, machine, start, write_json  # noqa: E402
 
 
 def main() -> int:
@@ -51,10 +53,11 @@ def main() -> int:
         default="soft",
         help="collision avoidance of the scenario (hard: writes simulate_hard.json)",
     )
+    add_common_arguments(parser)
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).parent))
-    from solver import machine
-
+    start(args)
+    if args.smoke:
+        args.episodes, args.workers = 2, 1
     scenario = Intersection(collision=args.collision)
     folder = Path(tempfile.mkdtemp(prefix="ig-bench-dataset-"))
     try:
@@ -67,11 +70,12 @@ def main() -> int:
             seed=0,
             progress=False,
             workers=args.workers,
+            steps=20 if args.smoke else None,
         )
         wall = time.perf_counter() - t0
         data = load_dataset(folder / "data")
         eps = data.episodes("all")
-        steps = args.episodes * scenario.episode_steps
+        steps = args.episodes * (20 if args.smoke else scenario.episode_steps)
         states = eps["states"]
         dist = np.linalg.norm(states[:, :, :2] - states[:, :, 4:6], axis=-1).min(axis=1)
         results = {
@@ -93,12 +97,10 @@ def main() -> int:
         shutil.rmtree(folder, ignore_errors=True)
     for k, v in results.items():
         print(f"{k}: {v}")
-    if args.episodes == 700:
+    if args.episodes == 700 or args.smoke:
         name = "simulate.json" if args.collision == "soft" else "simulate_hard.json"
         results["collision"] = args.collision
-        with atomic_path(RESULTS / name) as tmp:
-            tmp.write_text(json.dumps(results, indent=2))
-        print(f"wrote {RESULTS / name}")
+        write_json(args.out / name, results, indent=2)
     return 0
 
 

@@ -24,15 +24,15 @@ of the initial states are the paper's episode starts (ego y uniform in its range
 cars at rest), half are mid-approach states (both cars anywhere on their approach lanes,
 speeds uniform in [0, max_speed]).
 
-Usage: python bench/solver.py [--quick] [--no-peer]
+`--smoke` (tests/test_bench_smoke.py): one single solve, batches of 4, no VJP and no vmap
+comparison (None), the first MCPLIB problem; figures meaningless.
+
+Usage: python bench/solver.py [--no-peer] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -44,32 +44,11 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.games import solve_game, solve_games  # noqa: E402
 from inverse_games.scenarios import Highway, Intersection  # noqa: E402
 
-RESULTS = Path(__file__).parent / "results"
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def machine() -> dict:
-    """What the figures were measured on (every bench writes it into its JSON)."""
-    return {
-        "cpu": cpu_name(),
-        "cores": os.cpu_count(),
-        "jax": jax.__version__,
-        "backend": jax.default_backend(),
-        "python": platform.python_version(),
-    }
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench import add_common_arguments, machine, start, write_json  # noqa: E402,F401
 
 
 def sample_goals(config: Intersection, key, n: int) -> jax.Array:
@@ -121,11 +100,13 @@ def timed(fn, *args, repeats: int) -> tuple[float, object]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true", help="fewer instances (smoke test)")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-peer", action="store_true", help="skip the nashopt comparison")
+    add_common_arguments(parser)
     args = parser.parse_args()
-    n_single, n_batch, n_conv = (5, 64, 64) if args.quick else (40, 1024, 1000)
+    start(args)
+    # One batch shape in the smoke setting: every batched solve reuses one compilation.
+    n_single, n_batch, n_conv = (1, 4, 4) if args.smoke else (40, 1024, 1000)
 
     config = Intersection()
     game = config.game()
@@ -163,8 +144,8 @@ def main() -> int:
 
     grad = jax.jit(jax.grad(loss))
     fwd = jax.jit(loss)
-    ratios = []
-    for i in range(min(n_single, 20)):
+    ratios = []  # the smoke setting skips the two costliest compilations (None)
+    for i in range(0 if args.smoke else min(n_single, 20)):
         t_f, _ = timed(fwd, goals[i], states[i], repeats=3)
         t_g, _ = timed(grad, goals[i], states[i], repeats=3)
         ratios.append(max(t_g - t_f, 0.0) / t_f)
@@ -176,9 +157,9 @@ def main() -> int:
     vmapped = jax.jit(jax.vmap(solve))
     bs = sample_states(config, k_bs, n_batch)
     bg = sample_goals(config, k_bg, n_batch)
-    repeats = 1 if args.quick else 3
+    repeats = 1 if args.smoke else 3
     t_batch, bsol = timed(queue, bs, bg, repeats=repeats)
-    t_vmap, _ = timed(vmapped, bs, bg, repeats=1)
+    t_vmap = None if args.smoke else timed(vmapped, bs, bg, repeats=1)[0]
 
     # Convergence over random instances.
     csol = queue(states[:n_conv], goals[:n_conv])
@@ -190,7 +171,7 @@ def main() -> int:
     from _wide import highway_instances, intersection_instances
     from mcplib import run as run_mcplib
 
-    n_wide = 64 if args.quick else 1000
+    n_wide = 4 if args.smoke else 1000
     hw = Highway()
     hgame = hw.game()
     wx, wg = intersection_instances(config, jax.random.PRNGKey(11), n_wide)
@@ -206,7 +187,7 @@ def main() -> int:
         wide[name] = float(good.mean())
         wide_p99[name] = float(np.percentile(np.asarray(sol.iterations), 99))
         wide_failed[name] = np.nonzero(~good)[0].tolist()[:20]
-    rows = run_mcplib()
+    rows = run_mcplib(args.smoke)
     mcplib_solved = [r for r in rows if r["converged"]]
 
     results = {
@@ -221,8 +202,8 @@ def main() -> int:
         "batch_s": t_batch,
         "batch_games_per_s": n_batch / t_batch,
         "batch_converged_fraction": float(np.mean(np.asarray(bsol.converged))),
-        "batch_vmap_games_per_s": n_batch / t_vmap,
-        "vjp_over_solve": statistics.median(ratios),
+        "batch_vmap_games_per_s": None if t_vmap is None else n_batch / t_vmap,
+        "vjp_over_solve": statistics.median(ratios) if ratios else None,
         "converged_fraction": float(ok.mean()),
         "converged_instances": int(ok.size),
         "iterations_percentiles_50_90_99_max": [
@@ -252,13 +233,9 @@ def main() -> int:
 
     for k, v in results.items():
         print(f"{k}: {v}")
-    if not args.quick:
-        with atomic_path(RESULTS / "solver.json") as tmp:
-            tmp.write_text(json.dumps(results, indent=2))
-        print(f"wrote {RESULTS / 'solver.json'}")
+    write_json(args.out / "solver.json", results, indent=2)
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).parent))
     sys.exit(main())

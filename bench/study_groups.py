@@ -18,13 +18,17 @@ writes bench/results/study_groups.json with
 
 Minimum distances and groups are `evaluation.trial_metrics`'.
 
-Usage: python bench/study_groups.py [--study DIR] [--no-variants]
+`--smoke` (tests/test_bench_smoke.py) reads the smoke study of bench/evaluate.py
+(`--study`), without the variants.
+
+Usage: python bench/study_groups.py [--study DIR] [--no-variants] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -34,7 +38,6 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import episode_keys  # noqa: E402
 from inverse_games.evaluation import (  # noqa: E402
     StudyConfig,
@@ -47,13 +50,16 @@ from inverse_games.evaluation import (  # noqa: E402
     trial_inputs,
     trial_metrics,
     turns_left,
+    wilson_interval,
 )
-from inverse_games.evaluation._stats import wilson_interval  # noqa: E402
 from inverse_games.inference import load_run  # noqa: E402
 from inverse_games.planning import BeliefSettings, BPinE  # noqa: E402
 from inverse_games.simulation import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _bench import WORK, add_common_arguments, write_json  # noqa: E402
+from _bench import start as start_bench  # noqa: E402
 
 
 def _cat(parts):
@@ -132,9 +138,12 @@ def variant_rates(scenario, model, config, trials, threshold, variants) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--study", type=Path, default=HERE / "data" / "study1500")
+    parser.add_argument("--study", type=Path, default=WORK / "study1500")
     parser.add_argument("--no-variants", action="store_true")
+    add_common_arguments(parser)
     args = parser.parse_args()
+    start_bench(args)
+    args.no_variants |= args.smoke
     info = json.loads((args.study / "study.json").read_text())
     config = study_config_from_dict(info["settings"]["config"])
     run = load_run(info["settings"]["run"]["folder"])
@@ -171,8 +180,9 @@ def main() -> None:
             }
             for g, per in box.items()
         },
-        "crossing_margin_s": {
-            f"p{q}": float(np.percentile(margin, q)) for q in (5, 10, 18, 25, 50, 75, 95)
+        "crossing_margin_s": {  # none where no GT left turn crosses (a tiny study)
+            f"p{q}": float(np.percentile(margin, q)) if margin.size else None
+            for q in (5, 10, 18, 25, 50, 75, 95)
         },
     }
     print(json.dumps(out["group_sizes"]), json.dumps(out["crossing_margin_s"]))
@@ -188,10 +198,7 @@ def main() -> None:
             },
         }
         out["variants_S1"] = variant_rates(scenario, run.model, config, s1, threshold, variants)
-    path = HERE / "results" / "study_groups.json"
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {path}")
+    write_json(args.out / "study_groups.json", out, indent=2)
 
 
 if __name__ == "__main__":

@@ -32,18 +32,20 @@ bench/configs/vae_intersection.toml) with
   the posterior means' RMSE to the true goals beside the exact posterior's.
 Figures go to docs/img/.
 
+`--smoke` (tests/test_bench_smoke.py): the shipped model on an 8-episode dataset (its
+dataset check skipped), 2 reference windows on a 4x4 grid, figures to `--out`/img.
+
 Usage: python bench/vae.py [--method episodes|elbo] [--data DIR] [--run DIR|pretrained:NAME]
-[--windows 60] [--grid 96] (the dataset and the run are made if missing: about 1.5 min,
-and 55 min (episodes) or 50 min (ELBO) on 2 cores; the reference about 15 s per window).
+[--windows 60] [--grid 96] [--work DIR] [--out DIR] [--smoke] (the dataset and the run are
+made in --work if missing: about 1.5 min, and 55 min (episodes) or 50 min (ELBO) on 2
+cores; the reference about 15 s per window). bench/_vae_run.py holds its steps.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -53,137 +55,27 @@ import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from inverse_games._io import atomic_path  # noqa: E402
-from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
-from inverse_games.inference import load_run, load_windows, pretrained  # noqa: E402
-from inverse_games.inference._data import dataset_fingerprint  # noqa: E402
-from inverse_games.inference._metrics import (  # noqa: E402
-    components,
+from inverse_games.data import load_dataset  # noqa: E402
+from inverse_games.inference import (  # noqa: E402
+    dataset_fingerprint,
     energy_distance,
+    load_run,
+    load_windows,
     mean_rmse,
     mode_mass,
-    prior_report,
-)
-from inverse_games.inference._reference_cache import reference_posteriors  # noqa: E402
-from inverse_games.inference._train import (  # noqa: E402
-    _batch,
-    _train_step,
-    build_optimizer,
-    learning_rate,
     observation_model,
+    pretrained,
+    prior_report,
+    reference_posteriors,
 )
-from inverse_games.scenarios import Intersection  # noqa: E402
 
-HERE = Path(__file__).parent
-RESULTS = HERE / "results"
-CONFIG = HERE / "configs" / "vae_intersection.toml"
-NOISE = 0.01  # the dataset's sensor noise (scenario units): its likelihood's too
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _bench import add_common_arguments, figures_dir, machine, start, write_json  # noqa: E402
+from _private import components  # noqa: E402
+from _vae_run import NOISE, ensure_dataset, ensure_run, plateau, time_posterior, time_train_steps  # noqa: E402
+
 LATE = 30  # windows starting at step 30 or later are "late"
-
-
-def ensure_dataset(folder: Path) -> None:
-    if (folder / "manifest.json").is_file():
-        return
-    print(f"generating the 700-episode dataset in {folder}")
-    generate_dataset(
-        Intersection(), folder, episodes=700, seed=0, workers=2, observation_noise=NOISE
-    )
-
-
-def ensure_run(data: Path, run: Path, method: str) -> dict:
-    """Train with the command (whole process timed) unless the run is already there."""
-    timing = run / "bench_timing.json"
-    if timing.is_file():
-        return json.loads(timing.read_text())
-    cmd = ["inverse-games", "train", "--data", str(data), "--out", str(run), "--quiet"]
-    if method == "elbo":
-        cmd += ["--config", str(CONFIG)]
-    print("running", " ".join(cmd))
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True)
-    out = {"process_s": time.perf_counter() - t0}
-    timing.write_text(json.dumps(out))
-    return out
-
-
-def plateau(history: list[dict], process_s: float) -> dict:
-    """The issue's plateau rule on the validation loss."""
-    val = np.array([h["val_loss"] for h in history])
-    wall = np.array([h["wall_s"] for h in history])
-    best = np.minimum.accumulate(val)
-    gap = val[0] - best[-1]
-    reached = int(np.nonzero(val <= best[-1] + 0.01 * gap)[0][0])
-    tail = max(1, int(np.ceil(0.2 * len(val))))
-    before = best[-tail - 1]
-    improvement = (before - best[-1]) / abs(before)
-    overhead = process_s - wall[-1]  # start-up, data loading, final plots
-    return {
-        "epoch": reached + 1,
-        "epochs_run": len(val),
-        "minutes": (overhead + wall[reached]) / 60,
-        "first_val_loss": float(val[0]),
-        "best_val_loss": float(best[-1]),
-        "last_20pct_improvement": float(improvement),
-        "plateau_check": bool(improvement < 0.005),
-        "process_overhead_s": float(overhead),
-    }
-
-
-def time_posterior(model, y) -> float:
-    sample = eqx.filter_jit(lambda m, y, k: m.sample_posterior(y, 1000, key=k))
-    key = jax.random.PRNGKey(0)
-    sample(model, y, key).block_until_ready()
-    times = []
-    for i in range(200):
-        k = jax.random.fold_in(key, i)
-        t0 = time.perf_counter()
-        sample(model, y, k).block_until_ready()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
-
-
-def time_train_steps(run_dir: Path, run, dataset) -> dict:
-    """Steps from the finished run's state, with its warm-start cache and from zeros."""
-    from inverse_games.inference._train import _setup, load_state
-
-    setup = _setup(dataset, run.model_config, run.train_config)
-    spe = len(setup.train_windows) // run.train_config.batch_size
-    optimizer = build_optimizer(run.train_config.clip_value)
-    dtype = jnp.result_type(float)
-    model, opt_state, cache, _ = load_state(run_dir, run.info, setup)
-    cache = np.asarray(cache)
-    obs_model = observation_model(setup.scenario, run.model_config, run.train_config, model.obs_std)
-    rng = np.random.default_rng(0)
-    lr = jnp.asarray(learning_rate(run.train_config, spe, run.train_config.epochs * spe), dtype)
-    out = {}
-    for name, c in (("warm", cache), ("cold", np.zeros_like(cache))):
-        times, iters, fails = [], [], []
-        for rep in range(16):
-            idx = rng.permutation(len(setup.train_windows))[: run.train_config.batch_size]
-            batch, _ = _batch(setup.train_windows, idx, c, run.train_config.batch_size)
-            t0 = time.perf_counter()
-            _, _, loss, terms = _train_step(
-                model,
-                opt_state,
-                batch,
-                jax.random.PRNGKey(rep),
-                lr,
-                obs_model,
-                optimizer,
-                1.0,
-                0.05,
-            )
-            loss.block_until_ready()
-            if rep:  # the first one compiles
-                times.append(time.perf_counter() - t0)
-                iters.append(float(np.mean(terms.iterations)))
-                fails.append(float(np.mean(~np.asarray(terms.converged))))
-        out[name] = {
-            "ms": 1e3 * float(np.median(times)),
-            "iterations_mean": float(np.mean(iters)),
-            "failed_fraction": float(np.mean(fails)),
-        }
-    return out
 
 
 def _true_prior(mixture, n, seed):
@@ -308,7 +200,8 @@ def open_run(args, dataset) -> tuple[object, object, dict]:
     if str(args.run).startswith("pretrained:"):
         final = pretrained(str(args.run).split(":", 1)[1])
         trained_on = final.info["dataset"]["shards_sha256"]
-        if dataset_fingerprint(dataset)["shards_sha256"] != trained_on:
+        # A smoke run evaluates the shipped model on a tiny dataset: figures meaningless.
+        if not args.smoke and dataset_fingerprint(dataset)["shards_sha256"] != trained_on:
             sys.exit(f"{args.data} is not the dataset {args.run} was trained on")
         last = final.history[-1]
         if last.get("method") == "episodes":
@@ -330,25 +223,27 @@ def open_run(args, dataset) -> tuple[object, object, dict]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument(
-        "--data", type=Path, default=HERE / "data" / f"intersection-700-noise{NOISE}"
-    )
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=None, help="default in --work")
     parser.add_argument("--method", choices=["episodes", "elbo"], default="episodes")
     parser.add_argument("--run", default=None, help="run folder, or pretrained:NAME")
     parser.add_argument("--windows", type=int, default=60)
     parser.add_argument("--grid", type=int, default=96)
+    add_common_arguments(parser)
     args = parser.parse_args()
+    start(args)
+    episodes_made = 8 if args.smoke else 700
+    if args.smoke:  # the shipped model on 8 episodes, 2 reference windows on a 4^2 grid
+        args.run, args.windows, args.grid = "pretrained:intersection", 2, 4
+    if args.data is None:
+        args.data = args.work / f"intersection-{episodes_made}-noise{NOISE}"
     pre = args.run is not None and str(args.run).startswith("pretrained:")
     if args.run is None:
-        args.run = HERE / "data" / f"vae-intersection-{args.method}"
+        args.run = args.work / f"vae-intersection-{args.method}"
     elif not pre:
         args.run = Path(args.run)
     out_name = "vae.json" if args.method == "episodes" else "vae_elbo.json"
-    sys.path.insert(0, str(HERE))
-    from solver import machine
-
-    ensure_dataset(args.data)
+    ensure_dataset(args.data, episodes_made, 1 if args.smoke else 2)  # smoke: no pool
     dataset = load_dataset(args.data)
     run, final, p = open_run(args, dataset)
     history = final.history
@@ -356,11 +251,12 @@ def main() -> int:
     if episodes != (args.method == "episodes"):
         sys.exit(f"{args.run} was not trained with the {args.method} method")
     print(f"{args.method}: {p['minutes']:.1f} min to the model (epoch {p['epoch']})")
-    cache_dir = HERE / "data" / f"vae-reference-{args.method}" if pre else args.run
+    cache_dir = args.work / f"vae-reference-{args.method}" if pre else args.run
     cache_dir.mkdir(parents=True, exist_ok=True)
     y = jnp.asarray(load_windows(dataset, "val").observations[0])
-    post_ms = time_posterior(run.model, y)
-    post32_ms = time_posterior(run.model.astype(jnp.float32), y.astype(jnp.float32))
+    calls = 3 if args.smoke else 200
+    post_ms = time_posterior(run.model, y, calls)
+    post32_ms = time_posterior(run.model.astype(jnp.float32), y.astype(jnp.float32), calls)
     print(f"posterior_1000_ms float64 {post_ms:.3f}, float32 {post32_ms:.3f}")
     q = prior_quality(run)
     post, chosen, ref = quality(
@@ -398,14 +294,11 @@ def main() -> int:
                 "failed_solve_fraction_at_plateau": float(failed[p["epoch"] - 1]),
             }
         )
-    RESULTS.mkdir(exist_ok=True)
-    with atomic_path(RESULTS / out_name) as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
+    write_json(args.out / out_name, result, indent=2)
     from _vae_figures import figures
 
     prefix = "vae_" if episodes else "vae_elbo_"
-    figures(run, final, dataset, chosen, ref, prefix, cache_dir, args.grid)
-    print(f"wrote {RESULTS / out_name}")
+    figures(run, final, dataset, chosen, ref, prefix, cache_dir, args.grid, figures_dir(args))
     return 0
 
 

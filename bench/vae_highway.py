@@ -9,7 +9,11 @@ Writes bench/results/vae_highway.json (learned prior's two modes against the tru
 posterior spreads against the exact grid posterior, true prior x game likelihood, 400
 cells) and docs/img/vae_highway.png.
 
-Usage: python bench/vae_highway.py [--data DIR] [--run DIR]
+`--smoke` (tests/test_bench_smoke.py): 4 episodes of 20 steps, one epoch of
+bench/configs/smoke_highway.toml, a 16-cell grid, any two validation windows, the figure
+to `--out`/img.
+
+Usage: python bench/vae_highway.py [--data DIR] [--run DIR] [--work DIR] [--out DIR] [--smoke]
 """
 
 from __future__ import annotations
@@ -26,20 +30,25 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
-from inverse_games._io import atomic_path  # noqa: E402
 from inverse_games.data import generate_dataset, load_dataset  # noqa: E402
-from inverse_games.inference import load_run, load_windows  # noqa: E402
-from inverse_games.inference._metrics import energy_distance, mixture_modes  # noqa: E402
-from inverse_games.inference._reference_cache import reference_posteriors  # noqa: E402
-from inverse_games.inference._train import observation_model  # noqa: E402
+from inverse_games.inference import (  # noqa: E402
+    energy_distance,
+    load_run,
+    load_windows,
+    mixture_modes,
+    observation_model,
+    reference_posteriors,
+)
 from inverse_games.scenarios import Highway  # noqa: E402
 from inverse_games.viz import plot_densities_1d  # noqa: E402
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+from _bench import add_common_arguments, figures_dir, machine, start, write_json  # noqa: E402
 
 
-def pick_windows(val, horizon: int) -> dict[str, int]:
+def pick_windows(val, horizon: int, smoke: bool = False) -> dict[str, int]:
     """A free-flowing rear car (slower than the ego wants to go: it drives its own desired
     speed) and a blocked one (wants to go much faster than the ego, and is held at the
     ego's speed in the window)."""
@@ -50,25 +59,35 @@ def pick_windows(val, horizon: int) -> dict[str, int]:
         (rear_desired < ego_desired - 3.0) & (np.abs(obs[:, -1, 1] - rear_desired) < 0.3)
     )[0]
     blocked = np.nonzero((rear_desired > ego_desired + 4.0) & (speed_gap < 0.3))[0]
+    if smoke:  # a tiny dataset may hold neither: any two windows
+        return {"free-flowing": 0, "blocked": len(val) - 1}
     if len(free) == 0 or len(blocked) == 0:
         raise RuntimeError("no free-flowing or no blocked window in the validation split")
     return {"free-flowing": int(free[len(free) // 2]), "blocked": int(blocked[len(blocked) // 2])}
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--data", type=Path, default=HERE / "data" / "highway-330")
-    parser.add_argument("--run", type=Path, default=HERE / "data" / "vae-highway")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=None, help="default in --work")
+    parser.add_argument("--run", type=Path, default=None, help="default in --work")
+    add_common_arguments(parser)
     args = parser.parse_args()
-    sys.path.insert(0, str(HERE))
-    from solver import machine
-
+    start(args)
+    episodes = 4 if args.smoke else 330
+    args.data = args.data or args.work / f"highway-{episodes}"
+    args.run = args.run or args.work / ("vae-highway-smoke" if args.smoke else "vae-highway")
+    config = (
+        HERE / "configs" / "smoke_highway.toml" if args.smoke else ROOT / "configs" / "highway.toml"
+    )
     if not (args.data / "manifest.json").is_file():
-        generate_dataset(Highway(), args.data, episodes=330, seed=0, workers=2)
+        generate_dataset(
+            Highway(), args.data, episodes=episodes, seed=0, workers=1 if args.smoke else 2,
+            steps=20 if args.smoke else None,
+        )  # fmt: skip
     timing = args.run / "bench_timing.json"
     if not timing.is_file():
         cmd = ["inverse-games", "train", "--data", str(args.data), "--out", str(args.run)]
-        cmd += ["--config", str(ROOT / "configs" / "highway.toml"), "--quiet"]
+        cmd += ["--config", str(config), "--quiet"]
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True)
         timing.write_text(json.dumps({"process_s": time.perf_counter() - t0}))
@@ -80,11 +99,16 @@ def main() -> int:
     learned = np.asarray(run.model.sample_prior(20000, key=jax.random.PRNGKey(0)))
     modes = mixture_modes(learned, mixture)
     val = load_windows(dataset, "val")
-    picked = pick_windows(val, scenario.horizon)
+    picked = pick_windows(val, scenario.horizon, args.smoke)
     chosen = val.take(np.array(list(picked.values())))
-    obs_model = observation_model(scenario, run.model_config, run.train_config, run.model.obs_std)
+    obs_model = observation_model(scenario, run.model_config, run.train_config)
     ref = reference_posteriors(
-        obs_model, run.model.obs_std, chosen, mixture, size=400, progress=False
+        obs_model,
+        run.model.obs_std,
+        chosen,
+        mixture,
+        size=16 if args.smoke else 400,
+        progress=False,
     )
     x = np.linspace(0.0, scenario.max_speed, 400)
     prior_density = sum(
@@ -128,7 +152,7 @@ def main() -> int:
                 "truth": chosen.truth[i, 0],
             }
         )
-    img = ROOT / "docs" / "img"
+    img = figures_dir(args)
     img.mkdir(parents=True, exist_ok=True)
     plot_densities_1d(
         panels,
@@ -149,9 +173,8 @@ def main() -> int:
         "true_mode_means": [m[0] for m in mixture.means],
         "posteriors": posts,
     }
-    with atomic_path(HERE / "results" / "vae_highway.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=1))
+    write_json(args.out / "vae_highway.json", result, indent=2)
     return 0
 
 

@@ -257,3 +257,17 @@ def test_failed_solves_fall_back_to_the_last_plan_then_brake(rescue):
     # moving when the last plan ran out, and the brake slowed it down.
     brake_from = last + horizon
     assert states[0, brake_from, 3] > 0 and controls[0, brake_from, 1] < 0
+
+
+def test_a_window_longer_than_the_episode_is_refused_naming_the_steps():
+    import jax.numpy as jnp
+
+    from inverse_games.simulation import History
+
+    history = History(states=jnp.zeros((2, 4, 3)), t=jnp.asarray(3, jnp.int32))
+    first, seen = history.window(3)
+    assert first.shape == (2, 3) and seen.shape == (2, 3, 3)
+    with pytest.raises(
+        ValueError, match="3 simulation steps, fewer than the planner's window of 15"
+    ):
+        history.window(15)

@@ -46,7 +46,15 @@ class History(eqx.Module):
         """The last `length` steps: the state they start from `(E, nx)` (row `t - length`)
         and the states observed after it `(E, length, nx)` (rows `t - length + 1 .. t`),
         as `inverse_games.data` windows are cut. Before step `length` (no full window
-        yet) it is the window starting at row 0; check `has_window(length)`."""
+        yet) it is the window starting at row 0; check `has_window(length)`. An episode
+        shorter than one window is refused (`ValueError`): a planner that reads windows
+        needs at least `length` simulation steps."""
+        steps = self.states.shape[1] - 1
+        if steps < length:
+            raise ValueError(
+                f"the episode has {steps} simulation steps, fewer than the planner's window of "
+                f"{length}: simulate at least {length} steps (a study's `steps`, `--steps`)"
+            )
         start = jnp.maximum(self.t - length, 0)
         first = jax.lax.dynamic_index_in_dim(self.states, start, axis=1, keepdims=False)
         seen = jax.lax.dynamic_slice_in_dim(self.states, start + 1, length, axis=1)
