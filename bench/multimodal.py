@@ -112,7 +112,8 @@ def build(variant: str, episodes: int, workers: int, network: str) -> Path:
     add_features(data, backbone(network))
     info = json.loads((run / "run.json").read_text()) if (run / "run.json").is_file() else {}
     if "model" not in info:
-        train(data, run, train_config=SMOKE_TRAIN if SMOKE else None, progress=not SMOKE)
+        train(data, run, train_config=SMOKE_TRAIN if SMOKE else None, progress=not SMOKE,
+              devices=jax.local_devices())  # fmt: skip
     entry = json.loads((run / "run.json").read_text()).get("multimodal", {})
     # A new backbone or fusion setting refits the fusion; the trajectory model stays. The
     # image decoder is not the studies' business (the planners do not use it): a run
