@@ -118,16 +118,12 @@ def _check_image_inputs(args, train_config, out: Path) -> None:
 
 
 def _image_stage(args, out: Path) -> None:
-    """Cache the frames' features (once) and fit the image path of the run's belief."""
+    """Cache the frames' features (once) and fit the image path of the run's belief
+    (`_check_image_inputs` has checked the dataset's frames)."""
     from ..data import add_features, load_dataset
     from ..inference import FusionConfig, train_multimodal
 
     data = load_dataset(args.data)
-    if not data.manifest.get("frames"):
-        raise ValueError(
-            f"--modalities image: {args.data} has no frames; add them with the same "
-            "`inverse-games generate ... --frames` command"
-        )
     from ..perception import backbone
 
     expert = args.expert or "mlp"

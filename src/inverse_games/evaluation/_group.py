@@ -28,19 +28,15 @@ import json
 import math
 from pathlib import Path
 
-from .._io import sha256_file, write_json
+from .._io import sha256_file
 from .._parallel import run_tasks
 from ._config import StudyConfig
 from ._csv import read_trials_csv, write_trials_csv
 from ._result import ScreeningResult, StudyResult
-from ._study import StudyError, _from_dict, require_float64, run_chunk, run_study
+from ._study import StudyError, _from_dict, _write_json, require_float64, run_chunk, run_study
 
 SCREEN_FILE = "screen.json"
 ROUND = 8  # screening chunks per worker and round
-
-
-def _write_json(path: Path, data) -> None:
-    write_json(path, data, sort_keys=False)
 
 
 def _screen_task(scenario, config_dict, index):

@@ -200,8 +200,8 @@ def simulate(
     ego = None
     if planner is not None:
         key, sub = jax.random.split(key)
-        ego = _Ego(planner, _planner_init(planner, scenario, x, params, sub, planner_keys),
-                   fallback)  # fmt: skip
+        carry = _planner_init(planner, scenario, x, params, sub, planner_keys)
+        ego = _Ego(planner, carry, fallback, game.control_dims)
     memory = None if tracking is None else tracking.init(game, n_ep, x.dtype)
     record = _Record(x, record_plans)
     for t in range(steps):
@@ -254,22 +254,22 @@ def _planner_init(planner, scenario, x, params, key, planner_keys):
 class _Ego:
     """The ego's planner between steps: its carry and its own fallback plan."""
 
-    def __init__(self, planner, carry, fallback):
+    def __init__(self, planner, carry, fallback, control_dims: tuple[int, ...]):
         self.planner, self.carry, self.fallback = planner, carry, fallback
+        # The joint control's width and the ego's share of it, once (not per step).
+        self.nu, self.nu0 = sum(control_dims), control_dims[0]
 
     def step(self, scenario, hist, x, u, key, record):
         """The joint controls with the ego's replaced by its plan's (recorded)."""
-        game = scenario.game()
-        nu, nu0 = sum(game.control_dims), game.control_dims[0]
         plan, self.carry = self.planner.plan(self.carry, hist, key=key)
-        ego_u, self.fallback, code = _ego_step(plan, self.fallback, x, scenario, nu)
+        ego_u, self.fallback, code = _ego_step(plan, self.fallback, x, scenario, self.nu)
         record.ego_fails.append(~plan.ok)
         record.beliefs.append(plan.belief)
         record.ego_codes.append(code)
         record.ego_iters.append(plan.iterations)
         if record.plans_on:
             record.ego_plans.append(plan.controls)
-        return jnp.concatenate([ego_u, u[:, nu0:]], axis=1)
+        return jnp.concatenate([ego_u, u[:, self.nu0 :]], axis=1)
 
 
 class _Record:
